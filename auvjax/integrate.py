@@ -307,11 +307,23 @@ def rollout(
     )
 
 
-@partial(jax.jit, static_argnames=("n_steps", "steps_per_output", "theta_limit_deg"))
-def _simulate_jit(vehicle, inputs, x0, dt, n_steps, steps_per_output, theta_limit_deg):
-    v_full, v_half = stage_voltages(inputs, dt, n_steps)
-    xs, status = rollout(vehicle, x0, v_full, v_half, dt, steps_per_output, theta_limit_deg)
-    return xs, v_full[::steps_per_output], status
+@partial(jax.jit, static_argnames=("steps_per_output", "theta_limit_deg"))
+def _simulate_jit(vehicle, x0, v_full, v_half, dt, steps_per_output, theta_limit_deg):
+    return rollout(vehicle, x0, v_full, v_half, dt, steps_per_output, theta_limit_deg)
+
+
+def _host_stage_voltages(inputs: VoltageProfile, dt: float, n_steps: int, dtype):
+    """:func:`stage_voltages` in numpy, outside the compiled program: the program then depends
+    only on the number of steps, not on the profile's breakpoints, and compiles less."""
+    times = np.asarray(inputs.times, np.float64)
+    volts = np.asarray(inputs.volts, np.float64)
+    i = np.arange(n_steps + 1, dtype=np.float64)
+
+    def at(t):
+        return np.stack([np.interp(t, times, volts[:, k]) for k in range(volts.shape[1])], -1) \
+            if volts.shape[1] else np.zeros((t.size, 0))
+
+    return jnp.asarray(at(i * dt), dtype), jnp.asarray(at((i[:-1] + 0.5) * dt), dtype)
 
 
 def simulate(
@@ -357,10 +369,11 @@ def simulate(
         raise InputError("initial state is not finite")
     if abs(float(x0[st.ANGLES][1])) >= math.radians(theta_limit_deg):
         raise InputError(f"initial pitch is at or beyond the {theta_limit_deg:g} deg limit")
-    inputs = VoltageProfile(jnp.asarray(inputs.times, dtype), jnp.asarray(inputs.volts, dtype))
-    xs, volts, status = _simulate_jit(
-        vehicle, inputs, x0, jnp.asarray(dt, dtype), k * n_out, k, float(theta_limit_deg)
+    v_full, v_half = _host_stage_voltages(inputs, dt, k * n_out, dtype)
+    xs, status = _simulate_jit(
+        vehicle, x0, v_full, v_half, jnp.asarray(dt, dtype), k, float(theta_limit_deg)
     )
+    volts = v_full[::k]
     code = int(status.code)
     if code != OK:
         t_fail = int(status.step) * dt

@@ -252,12 +252,12 @@ def sec_single(b: Bench):
             continue
         # The split of that compile: trace + lower vs XLA, on cleared caches.
         jax.clear_caches()
-        from auvjax.integrate import _simulate_jit
+        from auvjax.integrate import _host_stage_voltages, _simulate_jit
 
         x0 = jnp.zeros(18, dtype)
+        v_full, v_half = _host_stage_voltages(prof, DT, n, dtype)
         t1 = time.perf_counter()
-        lowered = _simulate_jit.lower(veh, profile_as(prof, dtype), x0, jnp.asarray(DT, dtype),
-                                      n, 1, 89.0)
+        lowered = _simulate_jit.lower(veh, x0, v_full, v_half, jnp.asarray(DT, dtype), 1, 89.0)
         t2 = time.perf_counter()
         lowered.compile()
         t3 = time.perf_counter()
