@@ -24,6 +24,7 @@ value and gradient are 0, not NaN, at rest (Ua = Omega = 0), where every force i
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -40,6 +41,7 @@ __all__ = [
     "motor_constants",
     "motor_current",
     "bollard",
+    "geared",
 ]
 
 
@@ -157,6 +159,20 @@ def motor_current(volts, Omega, th: Thruster):
     """Armature current I = (V - Kb Omega) / Ra [A]."""
     Kb, _, Ra = motor_constants(th)
     return (volts - Kb * Omega) / Ra
+
+
+def geared(th: Thruster, ratio) -> Thruster:
+    """The thruster with an ideal reduction gear between motor and propeller.
+
+    ``ratio`` is motor turns per propeller turn. Seen at the propeller shaft, the motor's
+    back-emf and torque constants become ratio Kb and ratio Km and its rotor inertia
+    ratio^2 J (eq. 18 lumps the propeller's inertia with the rotor's; the armature
+    resistance Ra is unchanged). In eq. (18)'s constants, K1 = Kb Km / (Ra J) stays,
+    K2 = Km / (Ra J) becomes K2 / ratio and Kh = 1 / J becomes Kh / ratio^2, so
+    :func:`motor_constants` and :func:`motor_current` give the geared motor's Kb, J, Ra and
+    current. Traceable in ``ratio``.
+    """
+    return dataclasses.replace(th, K2=th.K2 / ratio, Kh=th.Kh / ratio**2)
 
 
 def bollard(th: Thruster, rho, volts, inflow=0.0, iterations: int = 60):

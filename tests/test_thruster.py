@@ -142,3 +142,21 @@ def test_duct_flow_dynamics_eq31():
     assert float(Uad) == pytest.approx((-K4 * (Ua - U) * abs(Ua - U) + float(T)) / K3, rel=1e-12)
     tau = 0.7 * 0.0381 * float(Fp)
     assert float(Omd) == pytest.approx(-32.34 * Om + 1107.5 * volts - 18900.0 * tau, rel=1e-12)
+
+
+@pytest.mark.parametrize("ratio", [1.0, 2.0, 3.5])
+def test_geared_motor_balances_torque_through_the_gear(ratio):
+    """An ideal gear of N motor turns per propeller turn: at a steady bollard point the motor
+    torque Km I, times N, carries the propeller torque, and the motor turns N times faster,
+    so I = tau_L / (N Km) and V = Ra I + Kb N Omega with the ungeared motor's Kb, Km, Ra."""
+    Kb, J, Ra = thr.motor_constants(TH)
+    g = thr.geared(TH, ratio)
+    Kb_g, J_g, Ra_g = thr.motor_constants(g)
+    np.testing.assert_allclose([Kb_g, J_g, Ra_g], [ratio * Kb, ratio**2 * J, Ra], rtol=1e-12)
+    Ua, Om, T, tau, current = thr.bollard(g, V.rho, jnp.asarray([6.0, 12.0]))
+    np.testing.assert_allclose(current, tau / (ratio * Kb), rtol=1e-9)
+    np.testing.assert_allclose(12.0, Ra * current[1] + Kb * ratio * Om[1], rtol=1e-9)
+    if ratio == 1.0:
+        np.testing.assert_allclose(T, thr.bollard(TH, V.rho, jnp.asarray([6.0, 12.0]))[2])
+    else:  # the seed's insight 1: geared down, the motor draws less current at 12 V
+        assert current[1] < thr.bollard(TH, V.rho, 12.0)[4]
