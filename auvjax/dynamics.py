@@ -28,7 +28,14 @@ from auvjax import state as st
 from auvjax import thruster as thr
 from auvjax.vehicle import Vehicle
 
-__all__ = ["Coefficients", "coefficients", "derivative", "state_derivative", "evaluate", "Evaluation"]
+__all__ = [
+    "Coefficients",
+    "coefficients",
+    "derivative",
+    "state_derivative",
+    "evaluate",
+    "Evaluation",
+]
 
 
 class Coefficients(NamedTuple):
@@ -93,7 +100,9 @@ def evaluate(x: jax.Array, c: Coefficients, volts: jax.Array) -> Evaluation:
     """
     n = len(c.thrusters)
     if x.shape[0] != st.size(n):
-        raise ValueError(f"state has {x.shape[0]} elements, expected {st.size(n)} for {n} thrusters")
+        raise ValueError(
+            f"state has {x.shape[0]} elements, expected {st.size(n)} for {n} thrusters"
+        )
     s = st.split(x)
     vel_I, betadot, beta = kin.rows(s.vel), kin.rows(s.rates), kin.rows(s.angles)
 

@@ -1,4 +1,5 @@
-"""Errors a user can cause (bad files, bad input, a failed run): the CLI reports them in one line."""
+"""Errors a user can cause (bad files, bad input, a failed run): the CLI reports them in one line.
+"""
 
 from __future__ import annotations
 

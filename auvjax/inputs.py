@@ -8,6 +8,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+
 from auvjax.errors import UserError
 
 __all__ = ["VoltageProfile", "InputError"]

@@ -113,7 +113,9 @@ def plot_run(
     ax[0].set_title("orientation (Bryant angles)")
     _three(ax[1], out, ("p", "q", "r"), ("p", "q", "r"), deg, "body rate [deg/s]")
     ax[1].set_title("body rates")
-    speed = np.sqrt(np.asarray(out["u"]) ** 2 + np.asarray(out["v"]) ** 2 + np.asarray(out["w"]) ** 2)
+    speed = np.sqrt(
+        np.asarray(out["u"]) ** 2 + np.asarray(out["v"]) ** 2 + np.asarray(out["w"]) ** 2
+    )
     ax[2].plot(t, speed)
     ax[2].set_ylabel("speed [m/s]")
     ax[2].set_title("speed through the water")

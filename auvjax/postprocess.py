@@ -42,11 +42,14 @@ def _derived(vehicle: Vehicle, x: jax.Array, volts: jax.Array) -> dict[str, jax.
     vs = volts.T
     ev = dynamics.evaluate(xs, dynamics.coefficients(vehicle), vs)
     s = st.split(xs)
-    out = {name: xs[i] for i, name in zip(range(6, 12), ("x", "y", "z", "phi", "theta", "psi"))}
-    out.update(dict(zip(("u", "v", "w"), ev.v_B)))
-    out.update(dict(zip(("p", "q", "r"), ev.omega_B)))
-    out.update(dict(zip(("udot", "vdot", "wdot"), ev.vdot_B)))
-    out.update(dict(zip(("xdot", "ydot", "zdot"), xs[st.VEL])))
+    out = {
+        name: xs[i]
+        for i, name in zip(range(6, 12), ("x", "y", "z", "phi", "theta", "psi"), strict=True)
+    }
+    out.update(dict(zip(("u", "v", "w"), ev.v_B, strict=True)))
+    out.update(dict(zip(("p", "q", "r"), ev.omega_B, strict=True)))
+    out.update(dict(zip(("udot", "vdot", "wdot"), ev.vdot_B, strict=True)))
+    out.update(dict(zip(("xdot", "ydot", "zdot"), xs[st.VEL], strict=True)))
     for k, th in enumerate(vehicle.thrusters):
         j = k + 1
         Om = s.Omega[k]

@@ -30,8 +30,8 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from auvjax.errors import UserError
 from auvjax import state as st
+from auvjax.errors import UserError
 from auvjax.inputs import VoltageProfile
 from auvjax.vehicle import Vehicle
 
@@ -159,7 +159,9 @@ def load_scenario(path: str | os.PathLike, vehicle: Vehicle) -> Scenario:
     allowed = {"name", "duration", "dt", "output_dt", "voltages", "initial", "description"}
     for key in data:
         if key not in allowed:
-            raise ScenarioError(f"{where}: {key}: unknown key (expected {', '.join(sorted(allowed))})")
+            raise ScenarioError(
+                f"{where}: {key}: unknown key (expected {', '.join(sorted(allowed))})"
+            )
     for key in ("duration", "voltages"):
         if key not in data:
             raise ScenarioError(f"{where}: {key}: missing required key")

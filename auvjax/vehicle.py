@@ -30,6 +30,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+
 from auvjax.errors import UserError
 
 __all__ = [
@@ -412,7 +413,9 @@ def _fmt_array(a) -> str:
     return "[" + ", ".join(_fmt_array(b) for b in a) + "]"
 
 
-def dump_vehicle(vehicle: Vehicle, comments: Mapping[str, str] | None = None, header: str = "") -> str:
+def dump_vehicle(
+    vehicle: Vehicle, comments: Mapping[str, str] | None = None, header: str = ""
+) -> str:
     """The vehicle as TOML text in the layout of ``formats.md``.
 
     Args:
@@ -611,7 +614,9 @@ def batch_vehicle(vehicle: Vehicle, values: Mapping[str, Any]) -> Vehicle:
     touched = {lf.chain for (lf, _), _ in resolved}
     for chain in touched:
         leaf = jnp.asarray(_get_chain(vehicle, chain))
-        vehicle = _replace_chain(vehicle, chain, jnp.broadcast_to(leaf[..., None], (*leaf.shape, B)))
+        vehicle = _replace_chain(
+            vehicle, chain, jnp.broadcast_to(leaf[..., None], (*leaf.shape, B))
+        )
     for (lf, ix), v in resolved:
         leaf = _get_chain(vehicle, lf.chain)
         leaf = leaf.at[ix].set(v.astype(leaf.dtype))
@@ -664,7 +669,8 @@ def check_values(vehicle: Vehicle, values: Mapping[str, Any], where: str = "") -
                 if bad.size:
                     sign = "> 0" if rule == _POS else ">= 0"
                     raise VehicleError(
-                        f"{pre}{path}: must be {sign}, got {float(arr[bad[0]])!r} (variant {bad[0]})"
+                        f"{pre}{path}: must be {sign}, got {float(arr[bad[0]])!r} "
+                        f"(variant {bad[0]})"
                     )
         elif rule in ("inertia", "direction"):
             n = max(arr.size for *_, arr in entries)

@@ -27,7 +27,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax.vehicle import Vehicle, get_value
-
 from identification.logs import Log
 from identification.objective import FitSetupError, Problem, Settings
 from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
@@ -125,7 +124,8 @@ class FitResult:
     compile_time_s: float
     warnings: list = field(default_factory=list)
     notes: list = field(default_factory=list)
-    predictions: dict = field(default_factory=dict)  # log -> channel -> dict(t, y, yhat, t_sim, sim)
+    # log -> channel -> dict(t, y, yhat, t_sim, sim)
+    predictions: dict = field(default_factory=dict)
     settings: Settings | None = None
     rse_threshold: float = 0.02
     corr_threshold: float = 0.95
@@ -155,7 +155,9 @@ def noise_from_data(logs: Sequence[Log], channel: str) -> float | None:
         if t.size < 4:
             continue
         h = np.diff(t)
-        even = (np.abs(h[:-2] - h[1:-1]) <= 1e-6 * h[1:-1]) & (np.abs(h[2:] - h[1:-1]) <= 1e-6 * h[1:-1])
+        even = (np.abs(h[:-2] - h[1:-1]) <= 1e-6 * h[1:-1]) & (
+            np.abs(h[2:] - h[1:-1]) <= 1e-6 * h[1:-1]
+        )
         d3 = (y[3:] - 3.0 * y[2:-1] + 3.0 * y[1:-2] - y[:-3])[even]
         d3_all.append(d3)
     if not d3_all or not sum(d.size for d in d3_all):
@@ -315,7 +317,9 @@ def fit(
     if start:
         unknown = [k for k in start if k not in space.names]
         if unknown:
-            raise FitSetupError(f"start {unknown[0]!r}: not a free parameter ({', '.join(space.names)})")
+            raise FitSetupError(
+                f"start {unknown[0]!r}: not a free parameter ({', '.join(space.names)})"
+            )
         z[:P] = space.theta_of(start)
 
     rounds: list[OptimizeResult] = []
@@ -324,7 +328,8 @@ def fit(
     first = problem.linearize(z, weights)
     first[0].block_until_ready()
     compile_time = time.perf_counter() - t_compile
-    say(f"  compiled and linearised {'once' if not problem.groups[0].pair_a.size else 'per segment'}"
+    say(f"  compiled and linearised "
+        f"{'once' if not problem.groups[0].pair_a.size else 'per segment'}"
         f" in {compile_time:.1f} s")
     if not bool(first[1]):
         raise FitSetupError(

@@ -222,7 +222,9 @@ def read_log(path: str | os.PathLike, vehicle: Vehicle | int) -> Log:
             if m and header is None:
                 key, value = m.group(1), m.group(2).strip()
                 if key in metadata and key == "mode" and metadata[key] != value:
-                    raise LogError(path, lineno, None, f"mode given twice ({metadata[key]!r}, {value!r})")
+                    raise LogError(
+                        path, lineno, None, f"mode given twice ({metadata[key]!r}, {value!r})"
+                    )
                 metadata[key] = value
                 meta_line[key] = lineno
             continue
@@ -284,7 +286,7 @@ def read_log(path: str | os.PathLike, vehicle: Vehicle | int) -> Log:
                     f"{n} thrusters of the {vname}",
                 )
         thrusters = tuple(range(n))
-        for k, name in inflow_cols.items():
+        for _k, name in inflow_cols.items():
             other_cols.append(name)
             notes.append(f"{name}: inflow columns are bench inputs; ignored in free mode")
         inflow_cols = {}

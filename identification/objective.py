@@ -971,7 +971,7 @@ class Problem:
             aux = self.linearize(z, ones)[4]
             for g, (_, _, x_end) in zip(self.groups, aux, strict=True):
                 x_end = np.asarray(x_end)
-                for e, a, b in zip(g.pair_end_piece, g.pair_a, g.pair_b, strict=True):
+                for e, _a, b in zip(g.pair_end_piece, g.pair_a, g.pair_b, strict=True):
                     log = self.logs[int(g.src_log[b])]
                     fb = x_end[e] if np.all(np.isfinite(x_end[e])) else None
                     g.x0_base[b], _ = g.model.initial_state(

@@ -212,7 +212,9 @@ def levenberg_marquardt(
                 status, message = 0, f"converged: scaled gradient {sg:.2e} <= gtol {gtol:g}"
                 break
             if decrease <= ftol * cost:
-                status, message = 0, f"converged: relative cost decrease {decrease / cost:.1e} <= ftol"
+                status, message = 0, (
+                    f"converged: relative cost decrease {decrease / cost:.1e} <= ftol"
+                )
                 break
             if hnorm <= xtol * (float(np.linalg.norm(x)) + xtol):
                 status, message = 0, f"converged: step {hnorm:.2e} below xtol"
@@ -280,7 +282,9 @@ def bfgs(
         state["last_x"] = z
         if not ok or not math.isfinite(cost) or not np.all(np.isfinite(grad)):
             if progress:
-                progress(f"  BFGS eval {state['n']:4d}: simulation failed (cost inf), step {step:.3e}")
+                progress(
+                    f"  BFGS eval {state['n']:4d}: simulation failed (cost inf), step {step:.3e}"
+                )
             hist.append(dict(evaluation=state["n"], cost=math.inf, step=step))
             return np.asarray(math.inf), np.zeros(n)
         sg = scaled_gradient(info["A"], grad, cost) if "A" in info else math.nan

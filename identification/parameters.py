@@ -213,7 +213,8 @@ class ParameterSpace:
             p0 = float(np.mean(values))
             if len(set(values)) > 1:
                 self.notes.append(
-                    f"tie {name!r}: starting values differ ({', '.join(f'{v:g}' for v in values)}); "
+                    f"tie {name!r}: starting values differ "
+                    f"({', '.join(f'{v:g}' for v in values)}); "
                     f"starting from their mean {p0:g}"
                 )
             lo = rule_lo.get(members[0])

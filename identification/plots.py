@@ -20,7 +20,6 @@ import numpy as np  # noqa: E402
 
 from auvjax.plotting import save_figure  # noqa: E402
 from auvjax.vehicle import Vehicle  # noqa: E402
-
 from identification.fit import FitResult, truth_comparison  # noqa: E402
 from identification.logs import channel_unit  # noqa: E402
 
@@ -33,7 +32,9 @@ def log_figure_path(path: str | os.PathLike, log_name: str) -> Path:
     return p.with_name(f"{p.stem}-{log_name}{p.suffix or '.png'}")
 
 
-def plot_fit(result: FitResult, path: str | os.PathLike, truth: Vehicle | None = None) -> list[Path]:
+def plot_fit(
+    result: FitResult, path: str | os.PathLike, truth: Vehicle | None = None
+) -> list[Path]:
     """The overview at ``path`` and one figure per log beside it; returns the paths written."""
     written = [Path(path)]
     plot_overview(result, path, truth)

@@ -23,7 +23,6 @@ import numpy as np
 
 from auvjax.io import atomic_write_text
 from auvjax.vehicle import Vehicle, save_vehicle
-
 from identification.fit import FitResult, truth_comparison
 
 __all__ = ["report_dict", "write_report", "format_summary", "save_fitted_vehicle", "leaf_of"]
@@ -143,14 +142,15 @@ def format_summary(result: FitResult, truth: Vehicle | None = None) -> str:
     """Readable tables: parameters (with truth if given), channels, warnings."""
     cmp = truth_comparison(result, truth) if truth is not None else {}
     lines = []
-    head = f"  {'parameter':<28} {'initial':>10} {'fitted':>12} {'std error':>11} {'rel':>8}  ident."
+    head = (f"  {'parameter':<28} {'initial':>10} {'fitted':>12} {'std error':>11} "
+            f"{'rel':>8}  ident.")
     if cmp:
         head += f"  {'truth':>10} {'error':>8} {'err/se':>7}"
     lines.append(head)
     for e in result.estimates:
         rse = e.relative_std_error
-        rel = f"{100 * rse:.3g}%" if math.isfinite(rse) and rse < 1e4 else ("inf" if not
-                                                                             math.isfinite(rse) else ">1e6%")
+        rel = (f"{100 * rse:.3g}%" if math.isfinite(rse) and rse < 1e4
+               else ("inf" if not math.isfinite(rse) else ">1e6%"))
         row = (f"  {e.name:<28} {_fmt(e.initial):>10} {_fmt(e.value, 7):>12} "
                f"{_fmt(e.std_error, 3):>11} {rel:>8}  {'yes' if e.identifiable else 'NO':>5}")
         if e.name in cmp:
@@ -169,8 +169,8 @@ def format_summary(result: FitResult, truth: Vehicle | None = None) -> str:
         est = "*" if result.noise_estimated.get(c) else " "
         lines.append(f"  {c:<10} {f.n:>8} {_fmt(f.noise_std, 3):>9}{est} {_fmt(f.rmse, 3):>10} "
                      f"{f.nrmse:>8.4f} {f.fit_percent:>8.2f}")
-    lines.append("  (* noise std estimated: from the data's third differences, replaced by the residuals'"
-                 " when those differ by more than 25%)")
+    lines.append("  (* noise std estimated: from the data's third differences, replaced by the"
+                 " residuals' when those differ by more than 25%)")
     return "\n".join(lines)
 
 
@@ -188,7 +188,8 @@ def save_fitted_vehicle(result: FitResult, path: str | os.PathLike,
     comments = {k: "; ".join(v) for k, v in notes.items()}
     logs = ", ".join(log.path for log in result.problem.logs)
     header = (f"{result.vehicle.name}, fitted by auvjax fit ({result.optimizer}, "
-              f"{result.iterations} iterations, {'converged' if result.converged else 'NOT converged'})"
+              f"{result.iterations} iterations, "
+              f"{'converged' if result.converged else 'NOT converged'})"
               f"\nfrom logs: {logs}")
     if sources:
         header += "\n" + "\n".join(f"{k}: {v}" for k, v in sources.items())

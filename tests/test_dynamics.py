@@ -50,7 +50,9 @@ def test_surge_drag_at_fore_cp_pitches_the_nose_up():
     np.testing.assert_allclose(wd, 0.0, atol=1e-15)
 
 
-@pytest.mark.parametrize("axis, M_tot, cp", [(1, m + Yv, (0, W / 2, 0)), (2, m + Zw, (0, 0, H / 2))])
+@pytest.mark.parametrize(
+    "axis, M_tot, cp", [(1, m + Yv, (0, W / 2, 0)), (2, m + Zw, (0, 0, H / 2))]
+)
 def test_sway_and_heave_drag(axis, M_tot, cp):
     u = [0.0, 0.0, 0.0]
     u[axis] = 0.5
@@ -224,7 +226,9 @@ def test_full_jacobian_matches_finite_differences_at_a_moving_state():
 
 def test_batch_last_equals_per_sample_and_vmap():
     rng = np.random.default_rng(3)
-    X = jnp.asarray(rng.normal(size=(18, 5)) * np.array([0.3] * 6 + [1] * 6 + [0.5, 80] * 3)[:, None])
+    X = jnp.asarray(
+        rng.normal(size=(18, 5)) * np.array([0.3] * 6 + [1] * 6 + [0.5, 80] * 3)[:, None]
+    )
     Vv = jnp.asarray(rng.uniform(-12, 12, size=(3, 5)))
     from auvjax.vehicle import batch_vehicle
 
@@ -234,6 +238,8 @@ def test_batch_last_equals_per_sample_and_vmap():
     for b in range(5):
         one = dynamics.state_derivative(X[:, b], set_values(V, {"drag.cd[0]": cds[b]}), Vv[:, b])
         np.testing.assert_allclose(batched[:, b], one, rtol=1e-13, atol=1e-13)
-    vm = jax.vmap(lambda x, u, cd: dynamics.state_derivative(x, set_values(V, {"drag.cd[0]": cd}), u),
-                  in_axes=(1, 1, 0), out_axes=1)(X, Vv, cds)
+    vm = jax.vmap(
+        lambda x, u, cd: dynamics.state_derivative(x, set_values(V, {"drag.cd[0]": cd}), u),
+        in_axes=(1, 1, 0), out_axes=1,
+    )(X, Vv, cds)
     np.testing.assert_allclose(vm, batched, rtol=1e-13, atol=1e-13)

@@ -19,10 +19,9 @@ from auvjax import load_vehicle, simulate
 from auvjax.cli import main
 from auvjax.io import write_log
 from auvjax.scenarios import Scenario
-from identification import Settings, fit, read_log, truth_comparison
+from identification import Settings, fit, read_log, synthetic, truth_comparison
 from identification.objective import Problem
 from identification.parameters import ParameterSpace
-from identification import synthetic
 
 DT_FREE = 5e-3
 DT_BENCH = 1e-3
@@ -271,7 +270,9 @@ def test_dense_jacobian_matches_finite_differences(bench_fit):
     for i in range(prob.size):
         e = np.zeros(prob.size)
         e[i] = h
-        fd = (np.asarray(prob.residual(z + e, w)[0]) - np.asarray(prob.residual(z - e, w)[0])) / (2 * h)
+        fd = (
+            np.asarray(prob.residual(z + e, w)[0]) - np.asarray(prob.residual(z - e, w)[0])
+        ) / (2 * h)
         np.testing.assert_allclose(np.asarray(J[:, i]), fd, atol=1e-6 * np.abs(fd).max())
 
 

@@ -94,7 +94,9 @@ BAD = {
     "ragged row": ("# mode: free\nt,V1,V2,V3,z\n0,0,0,0,0\n0.1,0,0,0\n", 4, None),
     "unknown mode": ("# mode: towing\nt,V1,V2,V3,z\n0,0,0,0,0\n", 1, None),
     "no measured channel": ("# mode: free\nt,V1,V2,V3,rpm1\n0,0,0,0,0\n0.1,0,0,0,1\n", 2, None),
-    "measured channel never sampled": ("# mode: free\nt,V1,V2,V3,z\n0,0,0,0,\n0.1,0,0,0,\n", 2, None),
+    "measured channel never sampled": (
+        "# mode: free\nt,V1,V2,V3,z\n0,0,0,0,\n0.1,0,0,0,\n", 2, None
+    ),
     "non-finite cell": ("t,V1,V2,V3,z\n0,0,0,0,inf\n", 2, "z"),
     "missing time": ("t,V1,V2,V3,z\n0,0,0,0,1\n,0,0,0,1\n", 3, "t"),
     "thruster out of range": ("t,V1,V2,V3,V4,z\n0,0,0,0,0,1\n", 1, "V4"),
@@ -165,7 +167,9 @@ def test_transforms_invert_and_keep_bounds_without_clipping(auviking, tf, bounds
 
 
 def test_default_transforms_by_sign(auviking):
-    sp = ParameterSpace(auviking, "drag.cd[0],drag.cp_pos[0][2],body.inertia[0][1],thrusters.port.position[1]")
+    sp = ParameterSpace(
+        auviking, "drag.cd[0],drag.cp_pos[0][2],body.inertia[0][1],thrusters.port.position[1]"
+    )
     assert [p.transform for p in sp.params] == ["log", "linear", "linear", "linear"]
 
 
@@ -187,7 +191,9 @@ def test_bad_parameter_specs(auviking, kw, match):
 # Bench physics
 
 
-@pytest.mark.parametrize("V, U", [(12.0, 0.0), (8.0, 0.6), (8.0, -0.6), (-10.0, 0.5), (-10.0, -0.5)])
+@pytest.mark.parametrize(
+    "V, U", [(12.0, 0.0), (8.0, 0.6), (8.0, -0.6), (-10.0, 0.5), (-10.0, -0.5)]
+)
 def test_bench_steady_state_is_the_thruster_equilibrium(auviking, V, U):
     """Held at constant voltage and inflow, the bench run settles where Uadot = Omegadot = 0
     (model.md thruster equations), the point thruster.bollard solves for by Newton."""
@@ -280,7 +286,11 @@ def test_lm_rejects_failed_simulations_without_nan():
     def residual(z):
         z = np.asarray(z)
         ok = bool(z[0] < 2.0)
-        r = jnp.asarray([z[0] - target, 0.1 * (z[0] - target) ** 2]) if ok else jnp.asarray([jnp.nan, jnp.nan])
+        r = (
+            jnp.asarray([z[0] - target, 0.1 * (z[0] - target) ** 2])
+            if ok
+            else jnp.asarray([jnp.nan, jnp.nan])
+        )
         return r, ok
 
     def linearize(z):

@@ -118,8 +118,8 @@ def test_euler_singularity_is_an_error_with_its_time(auviking):
 
 @pytest.mark.parametrize(
     "kwargs, words",
-    [(dict(duration=1.0, dt=0.003), "whole multiple"), (dict(duration=1.0, dt=0.01, output_dt=0.015),
-                                                          "whole multiple"),
+    [(dict(duration=1.0, dt=0.003), "whole multiple"),
+     (dict(duration=1.0, dt=0.01, output_dt=0.015), "whole multiple"),
      (dict(duration=-1.0, dt=0.01), "positive"), (dict(duration=1.0, dt=0.0), "positive")],
 )
 def test_bad_time_grid(auviking, kwargs, words):
@@ -172,7 +172,9 @@ def test_stage_loop_equals_unrolled_rk4(auviking):
     from auvjax.bench import BenchInputs, bench_rollout, bench_stage_inputs
 
     prof = VoltageProfile.piecewise_linear(
-        {0: [(0, 8), (0.5, 8), (0.6, 4)], 1: [(0, 4), (0.5, 4), (0.6, 8)], 2: [(0, 0), (0.3, 6)]}, 3)
+        {0: [(0, 8), (0.5, 8), (0.6, 4)], 1: [(0, 4), (0.5, 4), (0.6, 8)], 2: [(0, 0), (0.3, 6)]},
+        3,
+    )
     vf, vh = stage_voltages(prof, 5e-3, 400)
     x0 = jnp.zeros(18).at[state.VEL.start].set(0.2)
     ref, s_ref = rollout(auviking, x0, vf, vh, 5e-3, 4, stage_loop=False)

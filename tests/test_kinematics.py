@@ -42,8 +42,8 @@ def test_seed_eq4_as_printed_is_not_orthogonal():
     """model.md: the seed prints R[1][2] with a plus sign; that matrix is not a rotation."""
     phi, theta, psi = 0.3, 0.2, 0.5
     R = np.asarray(R_of((phi, theta, psi))).copy()
-    cphi, sphi, cth, sth, cpsi, spsi = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
-                                        np.cos(psi), np.sin(psi))
+    cphi, sphi, sth, cpsi, spsi = (np.cos(phi), np.sin(phi), np.sin(theta),
+                                   np.cos(psi), np.sin(psi))
     assert R[1, 2] == pytest.approx(cphi * sth * spsi - sphi * cpsi)
     R[1, 2] = cphi * sth * spsi + sphi * cpsi  # the printed entry
     assert np.abs(R @ R.T - np.eye(3)).max() > 0.1

@@ -61,7 +61,8 @@ def test_committed_notebook_is_the_built_one_with_outputs(name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_notebook_runs_top_to_bottom(name):
-    """Executes it (not saved) in a kernel of this interpreter; any cell error fails with its traceback."""
+    """Executes it (not saved) in a kernel of this interpreter; any cell error fails with
+    its traceback."""
     _require_tooling()
     wall, nb = BUILD.execute(FOLDER / name, timeout=600, quick=True, save=False)
     code = [c for c in nb.cells if c.cell_type == "code"]

@@ -1,4 +1,7 @@
-"""The Healey thruster (seed eqs. 18-34): map forms, symmetry, rest, bollard points, motor constants."""
+"""The Healey thruster (seed eqs. 18-34).
+
+Map forms, symmetry, rest, bollard points, motor constants.
+"""
 
 import jax
 import jax.numpy as jnp
@@ -86,7 +89,9 @@ def test_gradient_matches_finite_differences_away_from_rest():
     def T_of(p):
         th = set_values(V, {"thrusters.port.cl_max": p[0], "thrusters.port.cd_max": p[1],
                             "thrusters.port.pitch": p[2]}).thrusters[0]
-        return thr.propeller_forces(jnp.asarray(-0.7), jnp.asarray(120.0), thr.coefficients(th, V.rho))[0]
+        return thr.propeller_forces(
+            jnp.asarray(-0.7), jnp.asarray(120.0), thr.coefficients(th, V.rho)
+        )[0]
 
     p = jnp.array([0.4524, 0.5085, 0.7])
     g = jax.grad(T_of)(p)

@@ -69,7 +69,8 @@ def test_dump_and_parse_round_trip_exactly():
 
 
 def test_dump_writes_comments_and_header():
-    text = dump_vehicle(SHIPPED, comments={"body.mass": "weighed", "thrusters.port.gamma": "fitted"},
+    text = dump_vehicle(SHIPPED,
+                        comments={"body.mass": "weighed", "thrusters.port.gamma": "fitted"},
                         header="made by a test\nsecond line")
     assert text.startswith("# made by a test\n# second line\n")
     assert re.search(r"^mass = 32\.0   # weighed$", text, re.M)
@@ -99,21 +100,31 @@ BAD_FILES = {
                                             count=1, flags=re.M), "[body].inertia", "wrong shape"),
     "not_a_number": (lambda s: _edit(s, "rho = 1000.0", 'rho = "water"'), "rho", "expected"),
     "non_finite": (lambda s: _edit(s, "g = 9.81", "g = nan"), "g", "non-finite"),
-    "non_finite_in_array": (lambda s: re.sub(r"^rotational = \[([^,]*),", "rotational = [inf,", s,
-                                             count=1, flags=re.M), "[drag].rotational", "non-finite"),
+    "non_finite_in_array": (lambda s: re.sub(r"^rotational = \[([^,]*),", "rotational = [inf,",
+                                             s, count=1, flags=re.M),
+                            "[drag].rotational", "non-finite"),
     "non_positive_mass": (lambda s: _edit(s, "mass = 32.0", "mass = 0.0"), "[body].mass", "> 0"),
-    "negative_inertia": (lambda s: _edit(s, "[[0.58376,", "[[-0.58376,"), "[body].inertia", "> 0"),
-    "inertia_not_pd": (lambda s: re.sub(r"^inertia = .*$",
-                                        "inertia = [[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]]",
-                                        s, count=1, flags=re.M), "[body].inertia", "positive definite"),
-    "inertia_not_symmetric": (lambda s: re.sub(r"^inertia = .*$",
-                                               "inertia = [[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]",
-                                               s, count=1, flags=re.M), "[body].inertia", "symmetric"),
+    "negative_inertia": (lambda s: _edit(s, "[[0.58376,", "[[-0.58376,"),
+                         "[body].inertia", "> 0"),
+    "inertia_not_pd": (
+        lambda s: re.sub(r"^inertia = .*$",
+                         "inertia = [[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]]",
+                         s, count=1, flags=re.M),
+        "[body].inertia", "positive definite",
+    ),
+    "inertia_not_symmetric": (
+        lambda s: re.sub(r"^inertia = .*$",
+                         "inertia = [[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]",
+                         s, count=1, flags=re.M),
+        "[body].inertia", "symmetric",
+    ),
     "non_positive_area": (lambda s: re.sub(r"^area = \[[^,]*,", "area = [-0.06,", s, count=1,
                                            flags=re.M), "[drag].area", "> 0"),
-    "zero_direction": (lambda s: _edit(s, "direction = [0.0, 0.0, 1.0]", "direction = [0.0, 0.0, 0.0]"),
+    "zero_direction": (lambda s: _edit(s, "direction = [0.0, 0.0, 1.0]",
+                                       "direction = [0.0, 0.0, 0.0]"),
                        "(vertical).direction", "zero-length"),
-    "non_positive_gamma": (lambda s: _edit(s, "gamma = 1.0", "gamma = -1.0"), "(port).gamma", "> 0"),
+    "non_positive_gamma": (lambda s: _edit(s, "gamma = 1.0", "gamma = -1.0"),
+                           "(port).gamma", "> 0"),
     "duplicate_thruster": (lambda s: _edit(s, 'name = "starboard"', 'name = "port"'),
                            ".name", "duplicate"),
 }
@@ -156,7 +167,9 @@ def test_field_paths():
     assert expand_paths(v, "rho, body.mass,body.mass") == ["rho", "body.mass"]
     assert float(get_value(v, "drag.cp_pos[0][2]")) == -0.0254
     assert float(get_value(v, "thrusters.starboard.position[1]")) == 0.25
-    w = set_values(v, {"drag.cd[1]": 2.0, "body.inertia[0][1]": 0.01, "thrusters.vertical.dbeta": 0.5})
+    w = set_values(
+        v, {"drag.cd[1]": 2.0, "body.inertia[0][1]": 0.01, "thrusters.vertical.dbeta": 0.5}
+    )
     assert float(w.drag.cd[1]) == 2.0 and float(w.drag.cd[0]) == 1.07
     assert float(w.body.inertia[1, 0]) == 0.01  # mirrored: stays symmetric
     assert float(w.thrusters[2].dbeta) == 0.5 and float(w.thrusters[0].dbeta) == 1.0
@@ -167,7 +180,8 @@ def test_field_paths():
 @pytest.mark.parametrize(
     "path, words",
     [("drag.cdd", "unknown field"), ("drag.cd[3]", "out of range"), ("drag.cd[0][1]", "too many"),
-     ("thrusters.bow.gamma", "unknown field"), ("drag..cd", "unknown field"), ("9x", "not of the form")],
+     ("thrusters.bow.gamma", "unknown field"), ("drag..cd", "unknown field"),
+     ("9x", "not of the form")],
 )
 def test_bad_paths(path, words):
     with pytest.raises(VehicleError, match=re.escape(words)):

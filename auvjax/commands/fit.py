@@ -1,4 +1,5 @@
-"""``auvjax fit VEHICLE LOG.csv [LOG.csv ...] --free PATHS --out fitted.toml --report fit.json --plot fit.png``
+"""``auvjax fit VEHICLE LOG.csv [LOG.csv ...] --free PATHS --out fitted.toml
+--report fit.json --plot fit.png``
 
 Fits the free coefficients of a vehicle to tank (free-swimming) and bench logs (formats.md)
 with Levenberg-Marquardt or BFGS through the simulator, and reports standard errors,

@@ -1,4 +1,5 @@
-"""``auvjax make-logs [VEHICLE] --out-dir logs`` : synthetic tank and bench logs from a known vehicle.
+"""``auvjax make-logs [VEHICLE] --out-dir logs`` : synthetic tank and bench logs from a known
+vehicle.
 
 Simulates the truth vehicle (VEHICLE, default auviking, moved off its file values by the
 default perturbation of :data:`identification.synthetic.PERTURBATION` unless ``--unperturbed``;
@@ -34,7 +35,8 @@ def register(sub) -> None:
     p.add_argument("--noise-scale", type=float, default=1.0,
                    help="multiply every sensor's noise (0: noise-free)")
     p.add_argument("--gaps", type=int, default=2, help="dropouts per channel (default 2)")
-    p.add_argument("--dt", type=float, default=1e-3, help="RK4 step of the truth runs (default 0.001)")
+    p.add_argument("--dt", type=float, default=1e-3,
+                   help="RK4 step of the truth runs (default 0.001)")
     p.add_argument("--bench-duration", type=float, default=20.0, help="bench log length [s]")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run)

@@ -1,4 +1,5 @@
-"""``auvjax simulate [VEHICLE] --scenario dive|surge|turn|FILE.toml --out run.csv --plot run.png``"""
+"""``auvjax simulate [VEHICLE] --scenario dive|surge|turn|FILE.toml --out run.csv --plot run.png``
+"""
 
 from __future__ import annotations
 
@@ -38,7 +39,9 @@ def run(args: argparse.Namespace) -> int:
 
     t_start = time.perf_counter()
     vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
-    scenario = get_scenario(args.scenario, vehicle).with_times(args.duration, args.dt, args.output_dt)
+    scenario = get_scenario(args.scenario, vehicle).with_times(
+        args.duration, args.dt, args.output_dt
+    )
     dtype = jnp.float32 if args.float32 else jnp.float64
     vehicle = vehicle.astype(dtype)
     common.enable_compilation_cache()
