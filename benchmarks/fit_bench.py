@@ -5,7 +5,8 @@ The standard synthetic set (issue 4): the free-swimming dive, surge, turn and zi
 multi-rate and gappy; drag, rotational drag, gamma and dbeta free (12 values, log transform).
 The noise of every channel is given (the sensors' own std), one noise round, so both fits
 minimise the same weighted cost 1/2 sum ((yhat - y) / sigma)^2 over the logged samples. The
-initial velocities of each log are fitted too (``fit_free_initial``, default ``velocities``):
+settings are those of the README's ``auvjax fit`` command: RK4 at 5 ms (``fit_dt``), and the
+initial pose and velocities of each log fitted too (``fit_free_initial``, default ``body``):
 taken from the noisy first samples instead, a spurious 1 cm/s heave or surge decays only
 through quadratic drag (time constant ~100 s at that speed) and the fit stalls far above the
 noise level (cost 3e5 for 5.3e4 samples; the truth itself scores 3.8e5 there).
@@ -26,7 +27,6 @@ from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
-
 import numpy_model as nm
 
 STANDARD_FREE = "drag.cd,drag.rotational,thrusters.*.gamma,thrusters.*.dbeta"
@@ -86,11 +86,14 @@ class NumpyObjective:
         self.target = None
         self.reached = None
 
-    def residual(self, z):
-        """Weighted residuals at z = (theta, free initial-state entries), as the fit's z."""
+    def check_budget(self):
         if self.t0 is not None and self.budget is not None:
             if time.perf_counter() - self.t0 > self.budget:
                 raise _Budget()
+
+    def residual(self, z):
+        """Weighted residuals at z = (theta, free initial-state entries), as the fit's z."""
+        self.check_budget()
         z = np.asarray(z, dtype=np.float64)
         vehicle = self.space.apply(self.vehicle, jnp.asarray(z[: self.space.n]))
         x0s = initial_states(self.problem, len(self.logs), z)
@@ -98,7 +101,8 @@ class NumpyObjective:
         parts = []
         for log, (times, volts), x0 in zip(self.logs, self.inputs, x0s, strict=True):
             t = log.t - log.t0
-            sol = nm.solve_ivp_run(q, times, volts, float(t[-1]), t_eval=t, x0=x0)
+            sol = nm.solve_ivp_run(q, times, volts, float(t[-1]), t_eval=t, x0=x0,
+                                   check=self.check_budget)
             ok = sol.status == 0 and sol.y.shape[1] == t.size
             V = nm.voltages_at(times, volts, t)
             out = nm.channels(sol.y.T, V, q) if ok else {}
@@ -138,7 +142,7 @@ def run_fit_rows(b):
     free_initial = tuple(x for x in str(cfg.get("fit_free_initial") or "").split(",") if x)
     jax.clear_caches()  # the fit compiles its own programs from scratch
     res = fit(veh, logs, STANDARD_FREE, noise=noise, noise_rounds=1,
-              settings=Settings(free_initial=free_initial),
+              settings=Settings(free_initial=free_initial, dt=cfg.get("fit_dt", Settings.dt)),
               max_iterations=cfg.get("fit_max_iterations", 50), progress=None)
     extra = res.problem.size - res.space.n
     b.add(f"auvjax fit, {len(logs)} logs ({total:g} s), {res.space.n} parameters"

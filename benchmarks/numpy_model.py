@@ -238,8 +238,11 @@ def voltages_at(times, volts, t):
 
 
 def solve_ivp_run(q, times, volts, duration, t_eval=None, x0=None, method="RK45",
-                  rtol=1e-6, atol=1e-9):
+                  rtol=1e-6, atol=1e-9, check=None):
     """One run by ``scipy.integrate.solve_ivp`` (the seed's ode45 with MATLAB-like tolerances).
+
+    ``check``, if given, is called before every right-hand-side evaluation (a time budget
+    raises from it: a stiff run at a poor parameter guess may take minutes).
 
     Returns:
         The ``OdeResult`` (``.t``, ``.y`` of shape (18, T), ``.nfev``).
@@ -252,6 +255,8 @@ def solve_ivp_run(q, times, volts, duration, t_eval=None, x0=None, method="RK45"
     times = np.asarray(times)
 
     def fun(t, y):
+        if check is not None:
+            check()
         u = np.array([np.interp(t, times, c) for c in cols])
         return rhs(y, u, q)
 

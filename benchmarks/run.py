@@ -67,7 +67,7 @@ CONFIG = {
         sharded_batches=(512, 4096), sweep_variants=1024,
         grad_seconds=30.0, grad_mem_seconds=(10.0, 30.0), grad_reps=3, grad_plain_reverse=True,
         peak_n=2048, fit_log_seconds=None, fit_max_iterations=50, fit_ls_budget_s=1800.0,
-        fit_free_initial="velocities",
+        fit_free_initial="body", fit_dt=0.005,
     ),
     "quick": dict(
         duration=30.0, reps=3, ivp_reps=1, rk4_seconds=2.0,
@@ -76,7 +76,7 @@ CONFIG = {
         sharded_batches=(4096,), sweep_variants=256,
         grad_seconds=2.0, grad_mem_seconds=(1.0, 2.0), grad_reps=1, grad_plain_reverse=False,
         peak_n=1024, fit_log_seconds=3.0, fit_max_iterations=3, fit_ls_budget_s=15.0,
-        fit_free_initial="velocities",
+        fit_free_initial="body", fit_dt=0.005,
     ),
 }
 DT = 1e-3
@@ -450,7 +450,7 @@ def _hlo_loop_body_stats(text: str):
         elif cur is not None:
             lines.append(s)
     bodies = []
-    for name, ls in comps.items():
+    for _name, ls in comps.items():
         for s in ls:
             if " while(" in s and "body=" in s:
                 bodies.append(s.split("body=")[1].split(",")[0].split()[0].lstrip("%"))
@@ -924,6 +924,16 @@ def machine_info():
     )
 
 
+def _bench_of(mode: str, rows: list[dict]) -> Bench:
+    """A Bench holding ``rows`` and their named measurements (for the targets)."""
+    b = Bench(mode, stream=open(os.devnull, "w"))
+    b.rows = rows
+    b.m = {r["key"]: float(r["value"]) for r in rows
+           if "key" in r and isinstance(r["value"], int | float)
+           and not isinstance(r["value"], bool)}
+    return b
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes (a smoke test)")
@@ -933,16 +943,16 @@ def main(argv=None):
                     help="override a size setting (see CONFIG), e.g. fit_ls_budget_s=600")
     ap.add_argument("--markdown", help="write the results as a markdown table here")
     ap.add_argument("--from-json", help="only format an earlier --json file (with --markdown)")
+    ap.add_argument("--merge", metavar="JSON",
+                    help="start from an earlier --json file of the same mode and replace only "
+                         "the sections run now (--only): e.g. re-run one section, or finish "
+                         "an interrupted run (the file is written after every section)")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     mode = "quick" if args.quick else "full"
     if args.from_json:
         data = json.loads(Path(args.from_json).read_text())
-        b = Bench(data["mode"], stream=open(os.devnull, "w"))  # targets from the rows
-        b.rows = data["rows"]
-        b.m = {r["key"]: float(r["value"]) for r in b.rows
-               if "key" in r and isinstance(r["value"], int | float)}
-        data["targets"] = targets(b)
+        data["targets"] = targets(_bench_of(data["mode"], data["rows"]))
         text = markdown(data)
         if args.markdown:
             Path(args.markdown).write_text(text)
@@ -968,13 +978,39 @@ def main(argv=None):
         ap.error(f"unknown section(s) {bad}; known: {', '.join(SECTIONS)}")
     b = Bench(mode)
     info = machine_info()
+    kept: list[dict] = []
+    if args.merge:
+        old = json.loads(Path(args.merge).read_text())
+        if old.get("mode") != mode:
+            ap.error(f"--merge {args.merge}: a {old.get('mode')} run, not {mode}")
+        kept = [r for r in old["rows"] if r.get("section") not in only]
+        done = sorted({r["section"] for r in kept}, key=SECTIONS.index)
+        info["merged"] = dict(file=str(args.merge), sections=done, machine=old.get("machine"))
+        print(f"keeping the {', '.join(done) or 'no'} rows of {args.merge}")
     print(f"auvjax benchmarks ({mode}) on {info['cpu']}, {info['cores']} cores, "
           f"{info['devices']}, jax {info['jax']}; load average {info['load_avg_start']}")
+
+    def collected() -> list[dict]:  # kept and new rows, in section order
+        rows = kept + b.rows
+        return sorted(rows, key=lambda r: SECTIONS.index(r["section"])
+                      if r.get("section") in SECTIONS else len(SECTIONS))
+
+    def save(complete: bool):
+        if not args.json:
+            return
+        data = dict(mode=mode, machine=info, config=b.cfg, rows=collected(),
+                    targets=targets(_bench_of(mode, collected())), complete=complete)
+        tmp = Path(f"{args.json}.tmp")
+        tmp.write_text(json.dumps(data, indent=1, default=str))
+        os.replace(tmp, args.json)  # whole or not at all
+
     for s in SECTIONS:
         if s in only:
             b.run_section(s, SECTION_FNS[s])
+            save(complete=False)
     info["load_avg_end"] = load_avg()
     info["wall_s"] = time.perf_counter() - b.t_start
+    b = _bench_of(mode, collected())
     tg = targets(b)
     print("\n== targets (issue 6)" + (": at --quick sizes, indicative only" if mode == "quick"
                                        else "") + " ==")
@@ -986,7 +1022,7 @@ def main(argv=None):
     print(f"\ntotal wall {info['wall_s']:.0f} s; load average at the end {info['load_avg_end']}")
     data = dict(mode=mode, machine=info, config=b.cfg, rows=b.rows, targets=tg)
     if args.json:
-        Path(args.json).write_text(json.dumps(data, indent=1, default=str))
+        save(complete=True)
         print(f"wrote {args.json}")
     if args.markdown:
         Path(args.markdown).write_text(markdown(json.loads(json.dumps(data, default=str))))
@@ -1001,6 +1037,16 @@ def markdown(data: dict) -> str:
            f"Python {mi['python']}, jax {mi['jax']}, numpy {mi['numpy']}, scipy {mi['scipy']}. "
            f"Mode `{data['mode']}`; load average {_load(mi.get('load_avg_start'))} at the start, "
            f"{_load(mi.get('load_avg_end'))} at the end; total {mi.get('wall_s', 0):.0f} s.", ""]
+    if mi.get("merged"):
+        mg = mi["merged"]
+        om = mg.get("machine") or {}
+        out[0] = out[0][:-1] + (
+            f" The {', '.join(mg['sections'])} rows are from an earlier run (`--merge`; its "
+            f"machine: {om.get('cpu')}, {om.get('cores')} cores, load average "
+            f"{_load(om.get('load_avg_start'))} at its start).")
+        out.append("")
+    if not data.get("complete", True):
+        out.insert(0, "**Incomplete run** (interrupted; the sections below are the ones done).\n")
     section = None
     for r in data["rows"]:
         if r["name"] == "section wall time":
