@@ -874,6 +874,9 @@ def targets(b: Bench) -> list[dict]:
     v = m.get("sharded_ns_4096")
     t("4096 variants x 30 s, 2 devices: ns per variant-step", v, v is not None and v <= 100,
       "<= 100 ns (moonshot 60)")
+    v = m.get("sharded_ns_4096_float32")
+    t("  the same in float32", v, v is not None and v <= 100, "<= 100 ns (moonshot 60)",
+      "the model in float32: drifts 2 mm from float64 over a 30 s surge (numpy section)")
     v = m.get("sharded_ratio_np_batch_ns")
     t("  vs numpy RK4 vectorised over the batch", v, v is not None and v >= 40, ">= 40x")
     v = m.get("sharded_ratio_ivp_seq_ns")
@@ -881,10 +884,15 @@ def targets(b: Bench) -> list[dict]:
     v = min((m[k] for k in ("grad_rev_ratio", "grad_rev_ckpt_ratio") if k in m), default=None)
     t("reverse-mode gradient / forward (best of plain, checkpoint)", v,
       v is not None and v <= 5, "<= 5x")
-    g = m.get("grad_mem_growth_True")
-    t("gradient memory growth with log length (checkpoint)", g,
-      g is not None and g <= 9 * 8 / 10 * 1.5, "~ saved outputs only",
-      "tape bytes per RK4 step of log; the saved outputs are 7.2 B/step")
+    # checkpoint='output' keeps, per RK4 step of log: the three per-step views of the input
+    # voltages the reverse pass replays (3 x 3 thrusters x 8 B), the state at each output
+    # (18 x 8 B / 10 steps) and the outputs themselves (9 channels x 8 B / 10 steps).
+    g = m.get("grad_mem_growth_output")
+    floor = 3 * 3 * 8 + 18 * 8 / 10 + 9 * 8 / 10
+    t("gradient memory growth with log length (checkpoint='output')", g,
+      g is not None and g <= 1.05 * floor, f"{floor:.1f} B/step (+5%)",
+      "tape bytes per RK4 step of log: the replayed input voltages (72 B/step), the state "
+      "at each output (14.4) and the outputs (7.2); nothing per step of the integration")
     v = m.get("fit_wall")
     row = next((r for r in b.rows if r.get("key") == "fit_wall"), {})
     conv = bool(row.get("converged"))
@@ -984,16 +992,14 @@ def main(argv=None):
         if old.get("mode") != mode:
             ap.error(f"--merge {args.merge}: a {old.get('mode')} run, not {mode}")
         kept = [r for r in old["rows"] if r.get("section") not in only]
-        done = sorted({r["section"] for r in kept}, key=SECTIONS.index)
+        done = list(dict.fromkeys(r["section"] for r in kept))  # in their order
         info["merged"] = dict(file=str(args.merge), sections=done, machine=old.get("machine"))
         print(f"keeping the {', '.join(done) or 'no'} rows of {args.merge}")
     print(f"auvjax benchmarks ({mode}) on {info['cpu']}, {info['cores']} cores, "
           f"{info['devices']}, jax {info['jax']}; load average {info['load_avg_start']}")
 
-    def collected() -> list[dict]:  # kept and new rows, in section order
-        rows = kept + b.rows
-        return sorted(rows, key=lambda r: SECTIONS.index(r["section"])
-                      if r.get("section") in SECTIONS else len(SECTIONS))
+    def collected() -> list[dict]:  # the kept rows, then this run's
+        return kept + b.rows
 
     def save(complete: bool):
         if not args.json:
@@ -1040,8 +1046,9 @@ def markdown(data: dict) -> str:
     if mi.get("merged"):
         mg = mi["merged"]
         om = mg.get("machine") or {}
-        out[0] = out[0][:-1] + (
-            f" The {', '.join(mg['sections'])} rows are from an earlier run (`--merge`; its "
+        out[0] = out[0] + (
+            f" That is the run of the last section(s); the {', '.join(mg['sections'])} rows are "
+            f"from an earlier run (`--merge`; its "
             f"machine: {om.get('cpu')}, {om.get('cores')} cores, load average "
             f"{_load(om.get('load_avg_start'))} at its start).")
         out.append("")

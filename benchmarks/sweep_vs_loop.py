@@ -17,9 +17,10 @@ Prints both wall times and throughputs (variant-steps per second) and their rati
 them as JSON with ``--json``. The persistent compilation cache is off so compile times are
 real. On 2 cores the loop over 1,024 x 30 s takes about two minutes.
 
-``--fold-loops`` adds ``--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1e9``
-to XLA_FLAGS for both measurements (XLA:CPU then compiles each time loop into one kernel
-instead of dispatching its body kernel by kernel; ``auvjax fit`` sets it for itself).
+``import auvjax`` already sets XLA:CPU's loop folding for both measurements (each time loop
+compiled into one kernel instead of its body dispatched kernel by kernel; the sweep unfolds
+its loops itself when it runs on several devices). ``--fold-loops`` only adds the same flag to
+XLA_FLAGS explicitly (kept for older measurements).
 """
 
 from __future__ import annotations
