@@ -220,6 +220,9 @@ def rk4_rollout(
             unrolled (:func:`rk4_step`); the same method. Default: looped for a single run
             (compiles in a fraction of the time, as fast with XLA's loop folding), unrolled for
             a batch (a 4,096-variant batch on 2 devices: 198 against 317 ns per variant-step).
+            For reverse-mode gradients of a single run pass False: a 30 s log's gradient then
+            costs 3.8x the forward pass instead of 7.8x (``benchmarks/``), for 16 s of compile
+            instead of 11 s. Forward-mode Jacobians (``jax.jacfwd``) compile much faster looped.
 
     Returns:
         (xs, status): xs of shape (N / k + 1, S, *batch), including x0.

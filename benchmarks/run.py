@@ -630,18 +630,19 @@ def sec_grad(b: Bench):
         v_full, v_half = stage_voltages(prof, jnp.asarray(DT), n)
         x0 = jnp.zeros(18)
 
-        def outputs(theta, ckpt=False):
+        def outputs(theta, ckpt=False, stage_loop=None):
             vals = {p: base[i] * theta[i] for i, p in enumerate(GRAD_PATHS)}
-            xs, _ = rollout(set_values(veh, vals), x0, v_full, v_half, DT, k, checkpoint=ckpt)
+            xs, _ = rollout(set_values(veh, vals), x0, v_full, v_half, DT, k, checkpoint=ckpt,
+                            stage_loop=stage_loop)
             return xs[:, cols]
 
         ref = jax.jit(outputs)(jnp.full(10, 1.1))
 
-        def residual(theta, ckpt=False):
-            return ((outputs(theta, ckpt) - ref) / scale).ravel()
+        def residual(theta, ckpt=False, stage_loop=None):
+            return ((outputs(theta, ckpt, stage_loop) - ref) / scale).ravel()
 
-        def loss(theta, ckpt=False):
-            r = residual(theta, ckpt)
+        def loss(theta, ckpt=False, stage_loop=None):
+            r = residual(theta, ckpt, stage_loop)
             return r @ r
 
         return loss, residual
@@ -656,6 +657,12 @@ def sec_grad(b: Bench):
                                                    "grad_rev_ckpt"),
         "reverse-mode gradient, checkpoint='output'": (jax.grad(lambda t: loss(t, "output")),
                                                        "grad_rev_ckpt_out"),
+        # The single-run default loops over RK4's four stages (one copy of the model to
+        # compile); in reverse mode the unrolled stages run twice as fast.
+        "reverse-mode gradient, checkpoint=True, stage_loop=False": (
+            jax.grad(lambda t: loss(t, True, False)), "grad_rev_ckpt_unrolled"),
+        "reverse-mode gradient, checkpoint='output', stage_loop=False": (
+            jax.grad(lambda t: loss(t, "output", False)), "grad_rev_ckpt_out_unrolled"),
         "jax.jacfwd of the residuals (full sensitivity)": (jax.jacfwd(lambda t: residual(t)),
                                                            "grad_jacfwd"),
     }
@@ -681,6 +688,10 @@ def sec_grad(b: Bench):
     for key, label in (("grad_rev", "reverse / forward"),
                        ("grad_rev_ckpt", "reverse (checkpoint) / forward"),
                        ("grad_rev_ckpt_out", "reverse (checkpoint='output') / forward"),
+                       ("grad_rev_ckpt_unrolled",
+                        "reverse (checkpoint, stage_loop=False) / forward"),
+                       ("grad_rev_ckpt_out_unrolled",
+                        "reverse (checkpoint='output', stage_loop=False) / forward"),
                        ("grad_jacfwd", "jacfwd (10 tangents) / forward")):
         if key not in times:
             b.add(f"  {label}", None, "x", "not measured")
@@ -881,8 +892,10 @@ def targets(b: Bench) -> list[dict]:
     t("  vs numpy RK4 vectorised over the batch", v, v is not None and v >= 40, ">= 40x")
     v = m.get("sharded_ratio_ivp_seq_ns")
     t("  vs sequential solve_ivp", v, v is not None and v >= 500, ">= 500x")
-    v = min((m[k] for k in ("grad_rev_ratio", "grad_rev_ckpt_ratio") if k in m), default=None)
-    t("reverse-mode gradient / forward (best of plain, checkpoint)", v,
+    keys = ("grad_rev_ratio", "grad_rev_ckpt_ratio", "grad_rev_ckpt_out_ratio",
+            "grad_rev_ckpt_unrolled_ratio", "grad_rev_ckpt_out_unrolled_ratio")
+    v = min((m[k] for k in keys if k in m), default=None)
+    t("reverse-mode gradient / forward (best of the variants)", v,
       v is not None and v <= 5, "<= 5x")
     # checkpoint='output' keeps, per RK4 step of log: the three per-step views of the input
     # voltages the reverse pass replays (3 x 3 thrusters x 8 B), the state at each output
@@ -1016,8 +1029,8 @@ def main(argv=None):
             save(complete=False)
     info["load_avg_end"] = load_avg()
     info["wall_s"] = time.perf_counter() - b.t_start
-    b = _bench_of(mode, collected())
-    tg = targets(b)
+    every = _bench_of(mode, collected())
+    tg = targets(every)
     print("\n== targets (issue 6)" + (": at --quick sizes, indicative only" if mode == "quick"
                                        else "") + " ==")
     for r in tg:
@@ -1026,7 +1039,7 @@ def main(argv=None):
         print(f"  {r['target']:<62} {val:>12}  {r['target_value']:<22} {state}"
               + (f"  ({r['note']})" if r["note"] else ""))
     print(f"\ntotal wall {info['wall_s']:.0f} s; load average at the end {info['load_avg_end']}")
-    data = dict(mode=mode, machine=info, config=b.cfg, rows=b.rows, targets=tg)
+    data = dict(mode=mode, machine=info, config=b.cfg, rows=every.rows, targets=tg)
     if args.json:
         save(complete=True)
         print(f"wrote {args.json}")
@@ -1043,6 +1056,10 @@ def markdown(data: dict) -> str:
            f"Python {mi['python']}, jax {mi['jax']}, numpy {mi['numpy']}, scipy {mi['scipy']}. "
            f"Mode `{data['mode']}`; load average {_load(mi.get('load_avg_start'))} at the start, "
            f"{_load(mi.get('load_avg_end'))} at the end; total {mi.get('wall_s', 0):.0f} s.", ""]
+    if mi.get("parts"):  # assembled from runs of single sections
+        out[0] += " Assembled from runs of the same machine, one after another: " + "; ".join(
+            f"{p['sections']} ({p['wall_s']:.0f} s, load average {_load(p['load_avg_start'])} "
+            f"at its start)" for p in mi["parts"]) + "."
     if mi.get("merged"):
         mg = mi["merged"]
         om = mg.get("machine") or {}
