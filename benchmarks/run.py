@@ -66,6 +66,7 @@ CONFIG = {
         vmap_batch=512, vmap_seconds=10.0, np_batch_steps=200,
         sharded_batches=(512, 4096), sweep_variants=1024,
         grad_seconds=30.0, grad_mem_seconds=(10.0, 30.0), grad_reps=3, grad_plain_reverse=True,
+        grad_output_unrolled=True,
         peak_n=2048, fit_log_seconds=None, fit_max_iterations=50, fit_ls_budget_s=1800.0,
         fit_free_initial="body", fit_dt=0.005,
     ),
@@ -75,6 +76,7 @@ CONFIG = {
         vmap_batch=64, vmap_seconds=1.0, np_batch_steps=20,
         sharded_batches=(4096,), sweep_variants=256,
         grad_seconds=2.0, grad_mem_seconds=(1.0, 2.0), grad_reps=1, grad_plain_reverse=False,
+        grad_output_unrolled=False,
         peak_n=1024, fit_log_seconds=3.0, fit_max_iterations=3, fit_ls_budget_s=15.0,
         fit_free_initial="body", fit_dt=0.005,
     ),
@@ -673,6 +675,11 @@ def sec_grad(b: Bench):
                   "skipped at --quick sizes: its XLA compile alone took 40-340 s on the loaded "
                   "2-core machine (optimised HLO ~148k lines); --set grad_plain_reverse=true",
                   key=key)
+            continue
+        if key == "grad_rev_ckpt_out_unrolled" and not b.cfg["grad_output_unrolled"]:
+            b.add(f"{name}, 10 parameters, {S:g} s log", None, "s",
+                  "skipped at --quick sizes (about 30 s of compile); "
+                  "--set grad_output_unrolled=true", key=key)
             continue
         compiled, tl, tc = aot(f, theta)
         med, _, _ = timeit(lambda compiled=compiled: compiled(theta), b.cfg["grad_reps"])
