@@ -63,7 +63,7 @@ from auvjax.errors import UserError
 from auvjax.integrate import OK, Trajectory, rollout, stage_voltages, time_grid
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle, VehicleError, expand_paths, get_value, set_values
-from identification.fit import ParameterEstimate, _covariance
+from identification.fit import ParameterEstimate, _correlation, _covariance, _judge
 from identification.optimize import OptimizeResult, levenberg_marquardt
 from identification.parameters import ParameterSpace
 
@@ -435,37 +435,21 @@ def _statistics(space: ParameterSpace, theta: np.ndarray, J: np.ndarray, rse_thr
     values = np.asarray(space.values(jnp.asarray(theta)))
     with np.errstate(invalid="ignore"):
         se = np.where(np.isfinite(se_theta), np.abs(dpdth) * se_theta, np.inf)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(se_theta, se_theta)
-    corr[~np.isfinite(corr)] = np.nan
-    np.fill_diagonal(corr, 1.0)
+    corr = _correlation(cov)
     estimates, warnings = [], []
     for i, prm in enumerate(space.params):
-        rse = se[i] / abs(values[i]) if values[i] != 0 else math.inf
-        reasons = []
+        bound = []
         if prm.transform == "bounded" and min(values[i] - prm.lower, prm.upper - values[i]) \
                 <= _AT_BOUND * (prm.upper - prm.lower):
             side = "lower" if values[i] - prm.lower < prm.upper - values[i] else "upper"
-            reasons.append(f"at its {side} bound ({prm.lower:g}, {prm.upper:g}): the targets "
-                           "push it further")
-        if not rse <= rse_threshold:
-            reasons.append(f"relative std error {_pct(rse)} > {_pct(rse_threshold)}")
-        partners = [(space.names[j], corr[i, j]) for j in range(space.n)
-                    if j != i and np.isfinite(corr[i, j]) and abs(corr[i, j]) > corr_threshold]
-        if partners:
-            reasons.append("correlated with " + ", ".join(f"{n} ({c:+.3f})" for n, c in partners))
-        estimates.append(ParameterEstimate(
-            name=prm.name, paths=prm.paths, value=float(values[i]), initial=prm.initial,
-            std_error=float(se[i]), relative_std_error=float(rse), identifiable=not reasons,
-            reasons=tuple(reasons), transform=prm.transform,
-        ))
-        if reasons:
-            warnings.append(f"not identifiable: {prm.name}: " + "; ".join(reasons))
+            bound.append(f"at its {side} bound ({prm.lower:g}, {prm.upper:g}): the targets "
+                         "push it further")
+        est = _judge(prm, values[i], se[i], corr, i, space.names, rse_threshold,
+                     corr_threshold, bound)
+        estimates.append(est)
+        if est.reasons:
+            warnings.append(f"not identifiable: {prm.name}: " + "; ".join(est.reasons))
     return estimates, corr, warnings
-
-
-def _pct(x: float) -> str:
-    return f"{100 * x:.3g}%" if math.isfinite(x) else "inf"
 
 
 def fit_features(

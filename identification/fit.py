@@ -197,6 +197,35 @@ def _given_noise(noise: Mapping[str, float] | None, channels: Sequence[str]) -> 
     return out
 
 
+def _correlation(cov: np.ndarray) -> np.ndarray:
+    """Correlation matrix of a covariance; undefined entries (infinite variance) are NaN."""
+    sd = np.sqrt(np.diag(cov))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(sd, sd)
+    corr[~np.isfinite(corr)] = np.nan
+    np.fill_diagonal(corr, 1.0)
+    return corr
+
+
+def _judge(prm, value, se, corr, i, names, rse_threshold, corr_threshold, reasons=()):
+    """The :class:`ParameterEstimate` of parameter ``prm`` (row ``i`` of ``corr``, whose
+    columns are ``names``), not identifiable for any of ``reasons``, a relative standard error
+    above ``rse_threshold`` or a correlation beyond ``corr_threshold`` with another."""
+    rse = se / abs(value) if value != 0 else math.inf
+    reasons = list(reasons)
+    if not rse <= rse_threshold:
+        reasons.append(f"relative std error {_pct(rse)} > {_pct(rse_threshold)}")
+    partners = [(names[j], corr[i, j]) for j in range(len(names))
+                if j != i and np.isfinite(corr[i, j]) and abs(corr[i, j]) > corr_threshold]
+    if partners:
+        reasons.append("correlated with " + ", ".join(f"{n} ({c:+.3f})" for n, c in partners))
+    return ParameterEstimate(
+        name=prm.name, paths=prm.paths, value=float(value), initial=prm.initial,
+        std_error=float(se), relative_std_error=float(rse), identifiable=not reasons,
+        reasons=tuple(reasons), transform=prm.transform,
+    )
+
+
 def _covariance(A: np.ndarray) -> np.ndarray:
     """(J^T J)^-1 with unconstrained directions mapped to infinite variance.
 
@@ -418,33 +447,15 @@ def fit(
     # Correlation over parameters and free *initial* states (not shooting segments).
     keep = list(range(P)) + [P + i for i, (gi, s, _) in enumerate(problem.state_entries)
                              if problem.groups[gi].src_first[s]]
-    C = cov[np.ix_(keep, keep)]
-    sd = np.sqrt(np.diag(C))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = C / np.outer(sd, sd)
-    corr[~np.isfinite(corr)] = np.nan
-    np.fill_diagonal(corr, 1.0)
+    corr = _correlation(cov[np.ix_(keep, keep)])
     corr_names = space.names + [problem.state_entry_name(i - P) for i in keep[P:]]
 
     estimates, warnings = [], []
     for i, prm in enumerate(space.params):
-        rse = se[i] / abs(values[i]) if values[i] != 0 else math.inf
-        reasons = []
-        if not rse <= rse_threshold:
-            reasons.append(f"relative std error {_pct(rse)} > {_pct(rse_threshold)}")
-        partners = [
-            (corr_names[j], corr[i, j]) for j in range(len(keep))
-            if j != i and np.isfinite(corr[i, j]) and abs(corr[i, j]) > corr_threshold
-        ]
-        if partners:
-            reasons.append("correlated with " + ", ".join(f"{n} ({c:+.3f})" for n, c in partners))
-        estimates.append(ParameterEstimate(
-            name=prm.name, paths=prm.paths, value=float(values[i]), initial=prm.initial,
-            std_error=float(se[i]), relative_std_error=float(rse), identifiable=not reasons,
-            reasons=tuple(reasons), transform=prm.transform,
-        ))
-        if reasons:
-            warnings.append(f"not identifiable: {prm.name}: " + "; ".join(reasons))
+        est = _judge(prm, values[i], se[i], corr, i, corr_names, rse_threshold, corr_threshold)
+        estimates.append(est)
+        if est.reasons:
+            warnings.append(f"not identifiable: {prm.name}: " + "; ".join(est.reasons))
     states = [StateEstimate(problem.state_entry_name(i), float(state_vals[i]),
                             float(_state_initial(problem, i)), float(se_states[i]))
               for i in range(E)]

@@ -194,3 +194,18 @@ def test_stage_loop_equals_unrolled_rk4(auviking):
     _, s_ref = bench_rollout(stiff, (0,), jnp.zeros(2), uf, uh, 1e-3, 10, stage_loop=False)
     assert int(s_bad.code) == int(s_ref.code) == 1 and int(s_bad.step) == int(s_ref.step) > 0
     assert np.all(np.isfinite(np.asarray(bad)))
+
+
+def test_host_stage_voltages_equal_the_traced_ones():
+    """simulate's host-side interpolation gives stage_voltages' values: between breakpoints,
+    on them, and held past the last one; and an empty (n, 0) profile stays empty."""
+    from auvjax.integrate import _host_stage_voltages
+
+    prof = VoltageProfile.piecewise_linear({0: [(0, 0), (0.013, 12), (0.4, -3)],
+                                            2: [(0.1, 5)]}, 3)
+    for got, want in zip(_host_stage_voltages(prof, 1e-3, 700, jnp.float64),
+                         stage_voltages(prof, 1e-3, 700), strict=True):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    empty = VoltageProfile(jnp.asarray([0.0, 1.0]), jnp.zeros((2, 0)))
+    vf, vh = _host_stage_voltages(empty, 1e-3, 10, jnp.float64)
+    assert vf.shape == (11, 0) and vh.shape == (10, 0)
