@@ -40,6 +40,8 @@ __all__ = [
     "ChannelFit",
     "noise_from_data",
     "fit_quality",
+    "channel_checks",
+    "ChannelCheck",
     "OPTIMIZERS",
     "truth_comparison",
 ]
@@ -129,6 +131,12 @@ class FitResult:
     settings: Settings | None = None
     rse_threshold: float = 0.02
     corr_threshold: float = 0.95
+    checks: list = field(default_factory=list)  # ChannelCheck per log and channel
+
+    @property
+    def misfit(self) -> bool:
+        """Some channel of some log is not fitted to its noise (see :func:`channel_checks`)."""
+        return any(not c.ok for c in self.checks)
 
     def estimate(self, name: str) -> ParameterEstimate:
         """The estimate of a parameter by name (or by one of a tied group's paths)."""
@@ -164,6 +172,15 @@ def noise_from_data(logs: Sequence[Log], channel: str) -> float | None:
         return None
     d3 = np.concatenate(d3_all)
     return float(1.4826 * np.median(np.abs(d3)) / math.sqrt(20.0))
+
+
+def _noise_from_data(logs, channel):
+    """(:func:`noise_from_data`, how many third differences it rests on)."""
+    n = 0
+    for log in logs:
+        if channel in log.channels:
+            n += max(log.samples(channel)[0].size - 3, 0)
+    return noise_from_data(logs, channel), n
 
 
 def fit_quality(y: np.ndarray, yhat: np.ndarray, noise_std: float = math.nan) -> ChannelFit:
@@ -258,6 +275,206 @@ def _covariance(A: np.ndarray) -> np.ndarray:
     return cov
 
 
+@dataclass(frozen=True)
+class ChannelCheck:
+    """Whether one channel of one log is fitted to its noise.
+
+    Attributes:
+        log, channel: which.
+        n: samples compared.
+        rms_ratio: rms of the residuals over the noise std used (1 at the optimum of a model
+            that explains the data).
+        limit: the largest ratio chance allows for n samples (3 standard deviations of the
+            rms of n normal residuals, plus the uncertainty of the noise estimate itself).
+        ok: rms_ratio <= limit.
+    """
+
+    log: str
+    channel: str
+    n: int
+    rms_ratio: float
+    limit: float
+    ok: bool
+
+
+class _Evaluator:
+    """One weighting of a problem, with every evaluation a cached linearisation, and an
+    optional Gaussian prior on the parameters (theta - centre) / sd, used only while a
+    continuation's short horizons leave some parameters unconstrained."""
+
+    def __init__(self, problem: Problem, weights, prior=None):
+        self.problem, self.weights, self.prior = problem, weights, prior
+        self.key, self.out = None, None
+
+    def evaluate(self, z):
+        z = np.asarray(z, dtype=np.float64)
+        if self.key != z.tobytes():
+            self.key, self.out = z.tobytes(), self.problem.linearize(z, self.weights)
+        return self.out
+
+    def linearize(self, z):
+        r, ok, A, g = self.evaluate(z)[:4]
+        if self.prior is None:
+            return r, ok, A, g
+        centre, sd = self.prior
+        P = centre.size
+        rp = (np.asarray(z)[:P] - centre) / sd
+        A = np.asarray(A).copy()
+        g = np.asarray(g).copy()
+        A[np.arange(P), np.arange(P)] += 1.0 / sd**2
+        g[:P] += rp / sd
+        return jnp.concatenate([jnp.asarray(r), jnp.asarray(rp)]), ok, A, g
+
+    def residual(self, z):
+        r, ok, _, _ = self.linearize(z)
+        return r, bool(ok)
+
+    def cost(self, z) -> float:
+        """The data part of the cost (no prior), inf where the simulation fails."""
+        r, ok, _ = self.problem.residual(z, self.weights)
+        return 0.5 * float(jnp.sum(r * r)) if ok else math.inf
+
+
+def _horizons(logs, first: float = 4.0) -> list[float]:
+    """A continuation's horizons: 4, 8, 16, ... s while shorter than the longest
+    free-swimming log (bench logs are short and well conditioned from the start)."""
+    longest = max((log.duration for log in logs if log.mode == "free"), default=0.0)
+    out, h = [], first
+    while h < 0.75 * longest:
+        out.append(h)
+        h *= 2.0
+    return out
+
+
+def _continuation(problem, sigma, z, horizons, say, time_limit):
+    """Fit the first h seconds of every log, h growing, each fit starting where the last
+    ended; a weak prior (1 in the fitted variables: a factor e for log-transformed values)
+    keeps parameters that a short horizon does not see from wandering off."""
+    P = problem.n_params
+    prior = (np.asarray(z[:P], np.float64).copy(), 1.0)
+    t0 = time.perf_counter()
+    for h in horizons:
+        ev = _Evaluator(problem, problem.weights(sigma, horizon=h), prior)
+        left = time_limit - (time.perf_counter() - t0)
+        res = levenberg_marquardt(ev.residual, ev.linearize, z, max_iterations=60, gtol=1e-4,
+                                  ftol=1e-8, time_limit=left, progress=None)
+        if res.status == 3:
+            say(f"  continuation: the first {h:g} s fail to simulate at this start; skipped")
+            continue
+        z = np.asarray(res.x, np.float64)
+        prior = (z[:P].copy(), 1.0)
+        say(f"  continuation: first {h:g} s of each log: cost {res.cost:.6g} after "
+            f"{res.iterations} iterations")
+    return z
+
+
+def _local_fit(problem, sigma, z, say, *, optimizer, max_iterations, time_limit, gradient,
+               horizons):
+    """Continuation over the horizon (when the logs are long enough), then the whole logs."""
+    t0 = time.perf_counter()
+    if horizons and optimizer == "lm":
+        z = _continuation(problem, sigma, z, horizons, say, time_limit)
+    ev = _Evaluator(problem, problem.weights(sigma))
+    left = max(time_limit - (time.perf_counter() - t0), 1.0)
+    if optimizer == "lm":
+        res = levenberg_marquardt(ev.residual, ev.linearize, z, max_iterations=max_iterations,
+                                  time_limit=left, progress=say)
+    else:
+        res = _bfgs(problem, ev, z, max_iterations, gradient, say)
+    say(f"  {optimizer.upper()}: {res.message}; {res.iterations} iterations, cost "
+        f"{res.cost:.8g}, {res.wall_time_s:.1f} s")
+    return res
+
+
+def _bfgs(problem, ev, z, max_iterations, gradient, say):
+    def value_and_grad(zz):
+        if gradient == "reverse":
+            c, ok, g = problem.value_and_grad_reverse(zz, ev.weights)
+            return float(c), np.asarray(g), bool(ok), {}
+        r, ok, A, g = ev.linearize(zz)
+        cost = 0.5 * float(jnp.sum(r * r)) if bool(ok) else math.inf
+        return cost, np.asarray(g), bool(ok), {"A": np.asarray(A)}
+
+    # Precondition by the Gauss-Newton curvature at the start (unit curvature along every
+    # axis), and minimise the plain cost 1/2 |r|^2 in those variables.
+    A0 = np.asarray(ev.evaluate(z)[2])
+    dg = np.sqrt(np.maximum(np.diag(A0), 0.0))
+    dg = np.maximum(dg, 1e-8 * max(float(dg.max()), 1e-300))
+    return bfgs(value_and_grad, jnp.asarray(z), max_iterations=max_iterations,
+                precondition=dg, gtol=1e-6, progress=say)
+
+
+def _multistart(problem, sigma, best, say, *, n_starts, seed, horizon, spread, fit_one):
+    """Global stage: ``n_starts`` parameter vectors drawn uniformly within +-``spread`` (in
+    the fitted variables: a factor 3 either way for log-transformed values) of the start,
+    with the initial states the local fit found, scored on the first ``horizon`` seconds of
+    every log; the best three are fitted in full (``fit_one``). Returns the best result."""
+    P = problem.n_params
+    rng = np.random.default_rng(seed)
+    z0 = problem.z0()
+    ev = _Evaluator(problem, problem.weights(sigma, horizon=horizon))
+    starts = []
+    for _ in range(n_starts):
+        z = np.asarray(best.x, np.float64).copy()
+        z[:P] = z0[:P] + rng.uniform(-spread, spread, P)
+        starts.append((ev.cost(z), z))
+    starts.sort(key=lambda c: c[0])
+    finite = [s for s in starts if math.isfinite(s[0])]
+    say(f"  global stage: {n_starts} random starts scored on the first {horizon:g} s "
+        f"({len(finite)} simulate); fitting the best {min(3, len(finite))}")
+    for i, (c, z) in enumerate(finite[:3]):
+        say(f"  global start {i + 1} (short-horizon cost {c:.6g}):")
+        res = fit_one(z)
+        if res.status != 3 and (res.cost < best.cost or not best.converged and res.converged):
+            best = res
+    return best
+
+
+def channel_checks(problem: Problem, aux, sigma: Mapping[str, float],
+                   noise_n: Mapping[str, int]) -> list:
+    """One :class:`ChannelCheck` per log and channel, at an evaluation's ``aux``.
+
+    With n residuals of a channel whose noise std is sigma, n (rms / sigma)^2 of an optimum
+    that explains the data is chi-square with about n degrees of freedom; the limit is its
+    upper quantile at probability 1e-3 / (number of checks) (Wilson-Hilferty), so that a fit
+    at the optimum passes all checks 999 times in 1,000, times 1 + z 1.5 / sqrt(noise_n) for
+    the uncertainty of a noise std estimated from ``noise_n`` third differences (the median's
+    efficiency, and their overlap), plus 2%.
+    """
+    out = []
+    n_checks = sum(len(g.channels) * len(g.logs) for g in problem.groups)
+    z = _normal_quantile(1.0 - 1e-3 / max(n_checks, 1))
+    for g, (yhat, _, _) in zip(problem.groups, aux, strict=True):
+        yhat = np.asarray(yhat)
+        for gi, log in g.logs:
+            in_log = (g.piece_log == gi)[:, None] & g.row_valid
+            for ci, c in enumerate(g.channels):
+                m = in_log & (g.row_ch == ci)
+                n = int(m.sum())
+                if not n:
+                    continue
+                e = yhat[m] - g.row_y[m]
+                ratio = float(np.sqrt(np.mean(e * e))) / sigma[c]
+                nn = noise_n.get(c, 0)
+                a = 2.0 / (9.0 * n)
+                chi = math.sqrt(max(1.0 - a + z * math.sqrt(a), 0.0) ** 3)
+                limit = 1.02 * chi * (1.0 + (z * 1.5 / math.sqrt(nn) if nn else 0.0))
+                out.append(ChannelCheck(log.name, c, n, ratio, limit, bool(ratio <= limit)))
+    return out
+
+
+def _normal_quantile(p: float) -> float:
+    """The standard normal quantile (bisection on erf; p in (0.5, 1))."""
+    lo, hi = 0.0, 40.0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if 0.5 * (1.0 + math.erf(mid / math.sqrt(2.0))) < p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
 def fit(
     vehicle: Vehicle,
     logs: Sequence[Log],
@@ -269,16 +486,34 @@ def fit(
     noise: Mapping[str, float] | None = None,
     optimizer: str = "lm",
     settings: Settings | None = None,
-    max_iterations: int = 50,
+    max_iterations: int = 500,
+    time_limit: float = 1800.0,
     noise_rounds: int = 3,
     rse_threshold: float = 0.02,
     corr_threshold: float = 0.95,
     gradient: str = "forward",
     start: Mapping[str, float] | None = None,
+    continuation: bool = True,
+    global_starts: int = 24,
+    seed: int = 0,
     reuse: Problem | None = None,
     progress: Callable | None = print,
 ) -> FitResult:
     """Fit free vehicle parameters to logs.
+
+    The strategy, each stage only when the one before has not reached the data's noise:
+
+    1. continuation (Levenberg-Marquardt): the first 4, 8, 16, ... s of every log, then the
+       whole logs, each fit starting where the last ended; the final fit stops on
+       convergence (or ``max_iterations`` / ``time_limit``, both generous);
+    2. a global stage: ``global_starts`` random starts scored at once on a short horizon,
+       the best three fitted as in 1; the lowest cost wins.
+
+    The noise std of each channel is the one given, else the one the data show (third
+    differences, :func:`noise_from_data`); residuals never replace it. A channel whose data
+    show none gets its noise from the residuals, refitting up to ``noise_rounds`` times. Every
+    channel of every log is checked against its noise (:func:`channel_checks`); a misfit is
+    reported, and identifiability verdicts are only issued for a converged fit.
 
     Args:
         vehicle: the starting vehicle; everything not freed keeps its value.
@@ -286,16 +521,19 @@ def fit(
         free: paths / globs to fit (``"drag.cd,thrusters.*.gamma"``).
         tie: globs whose matches share one value.
         bounds: {glob: (lower, upper)}; transforms: {glob: transform name}.
-        noise: {channel or prefix: std}; channels not given are estimated.
-        optimizer: ``lm`` (Levenberg-Marquardt) or ``bfgs``.
+        noise: {channel or prefix: std}; channels not given are estimated from the data.
+        optimizer: ``lm`` (Levenberg-Marquardt) or ``bfgs`` (no continuation, no global
+            stage).
         settings: simulation and comparison options (:class:`~.objective.Settings`).
-        max_iterations: per noise round.
-        noise_rounds: most fits while re-estimating the noise (1: keep the first estimate).
+        max_iterations, time_limit: of the final fit of each stage [iterations, s].
+        noise_rounds: most fits while estimating the noise of channels whose data show none.
         rse_threshold: relative standard error above which a value is not identifiable.
         corr_threshold: |correlation| above which both values are not identifiable.
         gradient: BFGS gradient by ``forward`` mode (J^T r, the default) or ``reverse`` mode.
-        start: {parameter name: starting value} overriding the vehicle's (for tests of
-            convergence from far away).
+        start: {parameter name: starting value} overriding the vehicle's.
+        continuation: use the horizon continuation (stage 1) before the whole logs.
+        global_starts: random starts of the global stage (0: no global stage).
+        seed: of the global stage's draws.
         reuse: a problem (``result.problem`` of an earlier fit) whose compiled functions to
             reuse: logs of the same layout with other measured values, same everything else.
         progress: receives lines of progress text (None: silent).
@@ -318,30 +556,9 @@ def fit(
     t_compile = time.perf_counter()
     problem.initialise_segments()  # (compiles the linearisation, when it has work to do)
     channels = problem.channel_names
-    given = _given_noise(noise, channels)
-    from_data = {c: noise_from_data(logs, c) for c in channels}
-    sigma = {}
-    for c in channels:
-        if c in given:
-            sigma[c] = given[c]
-        else:
-            scale = _channel_scale(logs, c)
-            s0 = from_data[c] if from_data[c] is not None else 1e-3 * scale
-            sigma[c] = max(s0, 1e-9 * scale, 1e-12)
-    estimated = {c: c not in given for c in channels}
-
-    M = problem.n_measurements
-    P = space.n
-    E = problem.size - P
-    say(f"fit: {len(logs)} log(s) ({', '.join(log.name for log in logs)}), {M} samples of "
-        f"{len(channels)} channels; {P} free parameter(s)"
-        + (f" + {E} free state entries" if E else "")
-        + f"; {optimizer.upper()}; dt = {settings.dt:g} s"
-        + ("" if settings.segment is None else f", shooting segments of {settings.segment:g} s"))
-    for g in problem.groups:
-        say(f"  {g.model.label()}: {g.n_pieces} pieces of {g.L * settings.dt:g} s, states kept "
-            f"every {g.k} step(s)" + ("" if g.k > 1 or _aligned(g) else
-                                       f", {settings.interpolation} interpolation between steps"))
+    sigma, estimated, from_data, noise_n = _initial_noise(problem, logs, noise)
+    P, E, M = space.n, problem.size - space.n, problem.n_measurements
+    _announce(problem, logs, settings, optimizer, say)
     z = problem.z0()
     if start:
         unknown = [k for k in start if k not in space.names]
@@ -350,96 +567,68 @@ def fit(
                 f"start {unknown[0]!r}: not a free parameter ({', '.join(space.names)})"
             )
         z[:P] = space.theta_of(start)
-
-    rounds: list[OptimizeResult] = []
-    from_residuals: dict = {}
-    weights = problem.weights(sigma)
-    first = problem.linearize(z, weights)
+    first = _Evaluator(problem, problem.weights(sigma)).evaluate(z)
     first[0].block_until_ready()
     compile_time = time.perf_counter() - t_compile
-    say(f"  compiled and linearised "
-        f"{'once' if not problem.groups[0].pair_a.size else 'per segment'}"
-        f" in {compile_time:.1f} s")
+    say(f"  compiled and linearised in {compile_time:.1f} s")
     if not bool(first[1]):
         raise FitSetupError(
             "the simulation of the logs fails at the starting parameters (non-finite state or "
             "Euler singularity); start closer or bound the parameters"
         )
-    # Every evaluation is a linearisation (one compiled function): a trial step that the
-    # optimiser accepts needs its Jacobian next anyway; only rejected steps waste one.
-    cache = {"key": z.tobytes(), "out": first}
 
-    def evaluate(zz):
-        zz = np.asarray(zz, dtype=np.float64)
-        if cache["key"] != zz.tobytes():
-            cache["key"], cache["out"] = zz.tobytes(), problem.linearize(zz, weights)
-        return cache["out"]
+    horizons = _horizons(logs) if continuation else []
+    deadline = t_start + time_limit
 
-    def linearize(zz):
-        return evaluate(zz)[:4]
+    def fit_one(z_start, sig):
+        return _local_fit(problem, sig, z_start, say, optimizer=optimizer,
+                          max_iterations=max_iterations,
+                          time_limit=max(deadline - time.perf_counter(), 1.0),
+                          gradient=gradient, horizons=horizons)
 
-    def residual(zz):
-        r, ok, _, _ = linearize(zz)
-        return r, bool(ok)
+    def at_noise(res, sig):
+        aux = problem.linearize(res.x, problem.weights(sig))[4]
+        return all(c.ok for c in channel_checks(problem, aux, sig, noise_n))
 
-    def value_and_grad(zz):
-        if gradient == "reverse":
-            c, ok, g = problem.value_and_grad_reverse(zz, weights)
-            return float(c), np.asarray(g), bool(ok), {}
-        r, ok, A, g = linearize(zz)
-        cost = 0.5 * float(jnp.sum(r * r)) if bool(ok) else math.inf
-        return cost, np.asarray(g), bool(ok), {"A": np.asarray(A)}
-
+    rounds: list[OptimizeResult] = []
+    unseen = [c for c in channels if estimated[c] and c not in from_data]
     for rnd in range(max(1, noise_rounds)):
-        if rnd:
-            say(f"  noise round {rnd + 1}: re-weighted from the residuals")
-        if optimizer == "lm":
-            res = levenberg_marquardt(residual, linearize, z, max_iterations=max_iterations,
-                                      progress=say)
-        else:
-            # Precondition by the Gauss-Newton curvature at the round's start (unit curvature
-            # along every axis), and minimise the plain cost 1/2 |r|^2 in those variables.
-            A0 = np.asarray(evaluate(z)[2])
-            dg = np.sqrt(np.maximum(np.diag(A0), 0.0))
-            dg = np.maximum(dg, 1e-8 * max(float(dg.max()), 1e-300))
-            res = bfgs(value_and_grad, jnp.asarray(z), max_iterations=max_iterations,
-                       precondition=dg, gtol=1e-6, progress=say)
+        res = fit_one(z, sigma)
+        if optimizer == "lm" and global_starts and res.status != 3 and not (
+            res.converged and at_noise(res, sigma)
+        ):
+            say("  the fit has not reached the noise of the data: trying other starts")
+            res = _multistart(problem, sigma, res, say, n_starts=global_starts, seed=seed,
+                              horizon=(horizons or [max(lg.duration for lg in logs)])[0],
+                              spread=math.log(3.0), fit_one=lambda zz: fit_one(zz, sigma))
         rounds.append(res)
         z = np.asarray(res.x, dtype=np.float64)
-        say(f"  {optimizer.upper()}: {res.message}; {res.iterations} iterations, cost "
-            f"{res.cost:.8g}, {res.wall_time_s:.1f} s")
-        # Noise std per channel from this fit's residuals (dof-corrected).
-        resid = _raw_residuals(problem, evaluate(z)[4])
-        for c in channels:
-            e = resid[c]
-            dof = max(e.size - problem.size * e.size / max(M, 1), 1.0)
-            s = math.sqrt(float(np.sum(e * e)) / dof)
-            from_residuals[c] = max(s, 1e-9 * _channel_scale(logs, c), 1e-12)
-        if not any(estimated.values()) or rnd == noise_rounds - 1 or not res.converged:
+        if not unseen or not res.converged or rnd == noise_rounds - 1:
             break
-        changed = max(abs(math.log(from_residuals[c] / sigma[c])) for c in channels if estimated[c])
-        if changed < math.log(1.25):
-            say(f"  noise estimates settled (the residuals' differ by at most "
-                f"{100 * (math.exp(changed) - 1):.0f}% from the weights used)")
+        resid = _raw_residuals(problem, problem.linearize(z, problem.weights(sigma))[4])
+        new = {c: _residual_std(resid[c], problem.size, M, logs, c) for c in unseen}
+        if max(abs(math.log(new[c] / sigma[c])) for c in unseen) < math.log(1.25):
             break
-        sigma = {c: from_residuals[c] if estimated[c] else sigma[c] for c in channels}
-        weights = problem.weights(sigma)
-        cache["key"] = None
+        say(f"  noise of {', '.join(unseen)} (the data show none) re-estimated from the "
+            "residuals; refitting")
+        sigma.update(new)
 
-    # Statistics at the optimum with the weights it was found with.
-    r, ok, A, g, aux = evaluate(z)
-    A = np.asarray(A)
+    last = rounds[-1]
+    weights = problem.weights(sigma)
+    r, ok, A, g, aux = problem.linearize(z, weights)
+    checks = channel_checks(problem, aux, sigma, noise_n)
+    resid = _raw_residuals(problem, aux)
+    from_residuals = {c: _residual_std(resid[c], problem.size, M, logs, c) for c in channels}
     cost = 0.5 * float(jnp.sum(r * r))
-    dof = max(M - problem.size, 1)
-    s2 = 2.0 * cost / dof
-    scale_cov = s2 if any(estimated.values()) else 1.0
-    cov = _covariance(A) * scale_cov
+    s2 = 2.0 * cost / max(M - problem.size, 1)
+    # The noise is known (given or seen in the data): the covariance is (J^T J)^-1, widened
+    # by the residual variance when the residuals exceed the noise (never narrowed).
+    cov = _covariance(np.asarray(A)) * max(1.0, s2)
     theta = z[:P]
     dpdth = space.derivatives(theta)
     values = np.asarray(space.values(jnp.asarray(theta)))
     se_theta = np.sqrt(np.diag(cov))
     se = np.abs(np.concatenate([dpdth, np.ones(E)])) * se_theta
-    # State entries: d x / d s = scale.
     state_vals = problem.state_values(z)
     state_scales = np.asarray([problem.groups[gi].model.scales[problem.groups[gi].free_el[f]]
                                for gi, _, f in problem.state_entries])
@@ -450,17 +639,26 @@ def fit(
     corr = _correlation(cov[np.ix_(keep, keep)])
     corr_names = space.names + [problem.state_entry_name(i - P) for i in keep[P:]]
 
+    converged = bool(last.converged)
     estimates, warnings = [], []
+    not_judged = () if converged else (
+        "not judged: the fit did not converge, so these statistics are not those of the "
+        "optimum",)
     for i, prm in enumerate(space.params):
-        est = _judge(prm, values[i], se[i], corr, i, corr_names, rse_threshold, corr_threshold)
+        est = _judge(prm, values[i], se[i], corr, i, corr_names, rse_threshold, corr_threshold,
+                     reasons=not_judged)
         estimates.append(est)
-        if est.reasons:
+        if est.reasons and converged:
             warnings.append(f"not identifiable: {prm.name}: " + "; ".join(est.reasons))
     states = [StateEstimate(problem.state_entry_name(i), float(state_vals[i]),
                             float(_state_initial(problem, i)), float(se_states[i]))
               for i in range(E)]
+    warnings += _misfit_warnings(checks)
+    message = last.message
+    if not converged:
+        message += "; " + _advice(last, checks)
+        warnings.insert(0, "NOT converged: " + message)
 
-    # Fit quality and predictions.
     preds = _predictions(problem, aux)
     per_log, pooled = {}, {}
     for log_name, chans in preds.items():
@@ -472,16 +670,7 @@ def fit(
             pooled[c][1].append(p["yhat"])
     channel_fits = {c: fit_quality(np.concatenate(a), np.concatenate(b), sigma[c])
                     for c, (a, b) in pooled.items()}
-    for c in channels:
-        res_s = from_residuals.get(c, sigma[c])
-        if from_data[c] and res_s > 3.0 * from_data[c]:
-            warnings.append(
-                f"channel {c}: residual std {res_s:.3g} is {res_s / from_data[c]:.1f}x the "
-                f"sensor noise seen in the data ({from_data[c]:.3g}): the model does not explain it"
-            )
     fitted = space.apply(vehicle, jnp.asarray(theta))
-    total_iter = sum(r.iterations for r in rounds)
-    last = rounds[-1]
     for w in warnings:
         say("  warning: " + w)
     return FitResult(
@@ -505,18 +694,89 @@ def fit(
         rounds=rounds,
         optimizer=optimizer,
         cost=cost,
-        iterations=total_iter,
-        converged=bool(last.converged),
-        message=last.message,
+        iterations=sum(r.iterations for r in rounds),
+        converged=converged,
+        message=message,
         wall_time_s=time.perf_counter() - t_start,
         compile_time_s=compile_time,
         warnings=warnings,
         notes=notes,
         predictions=preds,
-        settings=settings,
+        settings=problem.settings,
         rse_threshold=rse_threshold,
         corr_threshold=corr_threshold,
+        checks=checks,
     )
+
+
+def _initial_noise(problem, logs, noise):
+    """(sigma, estimated, from_data, noise_n): the noise std per channel, given or from the
+    data (third differences), whether it was estimated, the data's estimate, and how many
+    third differences it rests on."""
+    channels = problem.channel_names
+    given = _given_noise(noise, channels)
+    from_data, noise_n = {}, {}
+    for c in channels:
+        s, n = _noise_from_data(logs, c)
+        if s is not None and s > 0:
+            from_data[c], noise_n[c] = s, n
+    sigma = {}
+    for c in channels:
+        scale = _channel_scale(logs, c)
+        s0 = given.get(c, from_data.get(c, 1e-3 * scale))
+        sigma[c] = max(s0, 1e-9 * scale, 1e-12)
+        if c in given:
+            noise_n.pop(c, None)
+    estimated = {c: c not in given for c in channels}
+    return sigma, estimated, from_data, noise_n
+
+
+def _residual_std(e, size, M, logs, c) -> float:
+    dof = max(e.size - size * e.size / max(M, 1), 1.0)
+    return max(math.sqrt(float(np.sum(e * e)) / dof), 1e-9 * _channel_scale(logs, c), 1e-12)
+
+
+def _announce(problem, logs, settings, optimizer, say):
+    g0 = problem.groups
+    P, E = problem.n_params, problem.size - problem.n_params
+    say(f"fit: {len(logs)} log(s) ({', '.join(log.name for log in logs)}), "
+        f"{problem.n_measurements} samples of {len(problem.channel_names)} channels; {P} free "
+        f"parameter(s)" + (f" + {E} free state entries" if E else "")
+        + f"; {optimizer.upper()}; dt = {settings.dt:g} s"
+        + ("" if settings.segment is None else f", shooting segments of {settings.segment:g} s"))
+    fi = problem.settings.free_initial
+    if fi and any(g.model.kind == "free" for g in g0):
+        say(f"  initial state of each free-swimming log fitted: {', '.join(fi)}"
+            + (" (the default; --free-initial none takes it from the first samples)"
+               if tuple(settings.free_initial) == ("auto",) else ""))
+    for g in g0:
+        say(f"  {g.model.label()}: {g.n_pieces} pieces of {g.L * settings.dt:g} s, states kept "
+            f"every {g.k} step(s)" + ("" if g.k > 1 or _aligned(g) else
+                                       f", {settings.interpolation} interpolation between steps"))
+
+
+def _misfit_warnings(checks) -> list:
+    bad = [c for c in checks if not c.ok]
+    out = []
+    for c in sorted(bad, key=lambda c: -c.rms_ratio):
+        out.append(f"misfit: {c.log}: channel {c.channel}: residual rms {c.rms_ratio:.2f}x the "
+                   f"noise (chance allows {c.limit:.2f}x for {c.n} samples): the fit is not at "
+                   "the optimum, or the model misses something in this log")
+    return out
+
+
+def _advice(res: OptimizeResult, checks) -> str:
+    worst = max(checks, key=lambda c: c.rms_ratio, default=None)
+    where = (f" (worst: {worst.log} {worst.channel} at {worst.rms_ratio:.1f}x the noise)"
+             if worst is not None else "")
+    if res.status == 1:
+        h = res.history[-10:]
+        gain = (h[0]["cost"] - h[-1]["cost"]) / h[0]["cost"] if len(h) > 1 and h[0]["cost"] else 0
+        return (f"still improving (the last {len(h)} iterations lowered the cost by "
+                f"{100 * gain:.2g}%){where}: raise --max-iterations / --time-limit")
+    return (f"no step lowers the cost further{where}: the fit is stuck in a local minimum or the "
+            "model cannot explain the data; try --start from other values, --segment 5 "
+            "(multiple shooting), fewer free parameters, or check the logs' inputs and units")
 
 
 def _pct(x: float) -> str:

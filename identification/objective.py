@@ -91,8 +91,9 @@ class Settings:
         piece: length of the pieces logs are cut into [s] (single shooting).
         segment: multiple-shooting segment length [s]; None for single shooting.
         free_initial: state element names (``auvjax.state.names``) or shorthands (``all``,
-            ``pose``, ``velocities``, ``body``, ``thrusters``) whose initial values are fitted
-            in every log; the rest come from the first samples (0 where not measured).
+            ``pose``, ``velocities``, ``body``, ``thrusters``, ``none``; ``auto``, the
+            default, is ``body``) whose initial values are fitted in every log; the rest come
+            from the first samples (0 where not measured).
         initial_window: a channel's sample within this many seconds of a start gives its
             value there (interpolated between samples on either side) [s].
         continuity: std of a continuity residual, as a fraction of the element's typical
@@ -107,7 +108,7 @@ class Settings:
     interpolation: str = "cubic"
     piece: float = 5.0
     segment: float | None = None
-    free_initial: tuple = ()
+    free_initial: tuple = ("auto",)
     initial_window: float = 0.25
     continuity: float = 1e-4
     checkpoint: bool = True
@@ -422,6 +423,11 @@ STATE_GROUPS = {
     "body": ("x", "y", "z", "phi", "theta", "psi",
              "xdot", "ydot", "zdot", "phidot", "thetadot", "psidot"),
 }
+# The default: a free-swimming log's pose and velocities at its start are fitted (taken from
+# its noisy first samples instead, a 1 mrad pitch or 1 cm/s heave error starts a motion that
+# the fit then blames on the coefficients); the thruster states settle within tens of ms.
+STATE_GROUPS["auto"] = STATE_GROUPS["body"]
+STATE_GROUPS["none"] = ()
 
 
 def expand_state_names(names, n_thrusters: int) -> tuple:
@@ -440,8 +446,8 @@ def expand_state_names(names, n_thrusters: int) -> tuple:
             out.append(name)
         else:
             raise FitSetupError(
-                f"free initial state {name!r}: unknown (use all, pose, velocities, body, "
-                f"thrusters or one of {', '.join(known)})"
+                f"free initial state {name!r}: unknown (use auto, none, all, pose, velocities, "
+                f"body, thrusters or one of {', '.join(known)})"
             )
     return tuple(dict.fromkeys(out))
 
@@ -718,16 +724,29 @@ class Problem:
     def n_measurements(self) -> int:
         return int(sum(g.row_valid.sum() for g in self.groups))
 
-    def weights(self, sigma: dict, continuity: float | None = None) -> list:
-        """Per group: row weights 1/sigma_channel (padding 0) and the continuity tolerance
-        (default ``settings.continuity``), the compiled functions' weighting argument (so
-        changing either does not recompile)."""
+    def weights(self, sigma: dict, continuity: float | None = None,
+                horizon: float | None = None) -> list:
+        """Per group: row weights 1/sigma_channel (padding 0), the continuity tolerance
+        (default ``settings.continuity``) and which pieces count: the compiled functions'
+        weighting argument (so changing any of them does not recompile).
+
+        ``horizon`` [s]: only the first ``horizon`` seconds of every log count (rows after it
+        get weight 0; pieces that start after it are ignored, also when their simulation
+        fails): the short fits of a continuation over the horizon.
+        """
         c = self.settings.continuity if continuity is None else float(continuity)
         out = []
         for g in self.groups:
             s = np.array([sigma[ch] for ch in g.channels], dtype=np.float64)
             w = np.where(g.row_valid, 1.0 / s[g.row_ch], 0.0)
-            out.append({"rows": jnp.asarray(w), "continuity": jnp.asarray(c, jnp.float64)})
+            active = np.ones(g.n_pieces, bool)
+            if horizon is not None:
+                t0 = np.asarray([self.logs[int(i)].t0 for i in g.piece_log])
+                active = g.piece_t0 - t0 < horizon - 1e-9
+                late = ~(np.nan_to_num(g.row_t - t0[:, None], nan=np.inf) <= horizon + 1e-9)
+                w = np.where(late, 0.0, w)
+            out.append({"rows": jnp.asarray(w), "continuity": jnp.asarray(c, jnp.float64),
+                        "active": jnp.asarray(active)})
         return out
 
     def state_entry_name(self, i: int) -> str:
@@ -775,8 +794,10 @@ class Problem:
             xfs.append(xf.reshape(g.src_free.shape[0], F))
         return theta, xfs
 
-    def _chain(self, gi: int, theta, xf, d, checkpoint: bool = False):
-        """Simulate every piece of group gi: (yhat (n_p, R), x_end (n_p, S), ok (n_p,), Y)."""
+    def _chain(self, gi: int, theta, xf, d, active, checkpoint: bool = False):
+        """Simulate every piece of group gi: (yhat (n_p, R), x_end (n_p, S), ok (n_p,), Y).
+
+        ``active`` (n_p,) bool: pieces whose failure counts (see :meth:`weights`)."""
         g = self.groups[gi]
         model = g.model
         dt, k = self.settings.dt, g.k
@@ -795,22 +816,24 @@ class Problem:
             Y = model.channels(vehicle, xs, p["u_full"][::k], names)  # (C, n_kept)
             vals = Y[p["row_ch"][:, None], p["row_idx"]]  # (R, 4)
             yhat = jnp.sum(vals * p["row_w"], axis=1)
-            ok = (status.code == 0) | (status.step > p["valid"])
+            ok = (status.code == 0) | (status.step > p["valid"]) | ~p["active"]
             return xs[-1], (yhat, xs[-1], ok, Y)
 
         per_piece = {key: d[key] for key in ("reset", "src", "valid", "u_full", "u_half",
                                              "row_ch", "row_idx", "row_w")}
+        per_piece["active"] = active
         _, (yhat, x_end, ok, Y) = jax.lax.scan(body, jnp.zeros(model.size, X0.dtype), per_piece)
         return yhat, x_end, ok, Y, X0
 
     def _group_residual(self, gi, theta, xf, d, w, checkpoint=False):
         g = self.groups[gi]
-        yhat, x_end, ok, Y, X0 = self._chain(gi, theta, xf, d, checkpoint)
-        r_meas = (yhat - d["row_y"]) * w["rows"]
+        yhat, x_end, ok, Y, X0 = self._chain(gi, theta, xf, d, w["active"], checkpoint)
+        r_meas = _weighted(yhat - d["row_y"], w["rows"])
         parts = [r_meas.reshape(-1)]
         if g.pair_a.size:
             sig = w["continuity"] * jnp.asarray(g.model.scales)
             r_c = (x_end[d["pair_end_piece"]] - X0[d["pair_b"]]) / sig[None, :]
+            r_c = jnp.where(w["active"][d["pair_end_piece"]][:, None], r_c, 0.0)
             parts.append(r_c.reshape(-1))
         return jnp.concatenate(parts), jnp.all(ok), (yhat, Y, x_end)
 
@@ -832,7 +855,7 @@ class Problem:
 
         def outputs(th, c):
             xf_c = xf + c[None, :] * d["src_free"] if F else xf
-            yhat, x_end, ok, Y, X0 = self._chain(gi, th, xf_c, d)
+            yhat, x_end, ok, Y, X0 = self._chain(gi, th, xf_c, d, w["active"])
             return (yhat, x_end), (yhat, x_end, ok, X0, Y)
 
         if F:
@@ -847,12 +870,12 @@ class Problem:
         dummy = self.size  # an extra column, dropped at the end
         blocks = []
         # Measurement rows: columns theta + this piece's source's free entries.
-        r_meas = (yhat - d["row_y"]) * w["rows"]
+        r_meas = _weighted(yhat - d["row_y"], w["rows"])
         n_p = r_meas.shape[0]
-        Jm = w["rows"][..., None] * dy_t  # (n_p, R, P)
+        Jm = _weighted(dy_t, w["rows"][..., None])  # (n_p, R, P)
         cols = jnp.broadcast_to(jnp.arange(P), (n_p, P))
         if F:
-            Jm = jnp.concatenate([Jm, w["rows"][..., None] * dy_c], axis=2)
+            Jm = jnp.concatenate([Jm, _weighted(dy_c, w["rows"][..., None])], axis=2)
             c_src = d["col"][d["src"]]
             cols = jnp.concatenate([cols, jnp.where(c_src >= 0, c_src, dummy)], axis=1)
         blocks.append((r_meas, Jm, cols))
@@ -861,7 +884,8 @@ class Problem:
             scales = jnp.asarray(g.model.scales)
             sig = w["continuity"] * scales
             e = d["pair_end_piece"]
-            r_c = (x_end[e] - X0[d["pair_b"]]) / sig[None, :]
+            act = w["active"][e][:, None]
+            r_c = jnp.where(act, (x_end[e] - X0[d["pair_b"]]) / sig[None, :], 0.0)
             n_q = r_c.shape[0]
             Jq = [dx_t[e] / sig[None, :, None]]
             cols_q = [jnp.broadcast_to(jnp.arange(P), (n_q, P))]
@@ -875,7 +899,8 @@ class Problem:
             Jq.append(jnp.broadcast_to(jnp.asarray(B) / w["continuity"], (n_q, g.model.size, F)))
             cb = d["col"][d["pair_b"]]
             cols_q.append(jnp.where(cb >= 0, cb, dummy))
-            blocks.append((r_c, jnp.concatenate(Jq, axis=2), jnp.concatenate(cols_q, axis=1)))
+            Jq = jnp.where(act[..., None], jnp.concatenate(Jq, axis=2), 0.0)
+            blocks.append((r_c, Jq, jnp.concatenate(cols_q, axis=1)))
         return blocks, jnp.all(ok), (yhat, Y, x_end)
 
     def _linearize(self, z, data, weights):
@@ -978,6 +1003,12 @@ class Problem:
                         log, float(g.src_t[b]), self.settings.initial_window, fb
                     )
             self._data = [g.data() for g in self.groups]
+
+
+def _weighted(x, w):
+    """x * w with 0 wherever w is 0, even where x is not finite (the padding rows, and rows
+    beyond a continuation's horizon whose simulation may have failed)."""
+    return jnp.where(w != 0, x * w, 0.0)
 
 
 def _channel_order(c: str):

@@ -104,10 +104,9 @@ def scaled_gradient(A, g, cost) -> float:
 
 
 @jax.jit
-def _damped_step(A, g, mu):
-    """Solve (A + mu D) h = -g, D = diag(A) floored (Marquardt's scaling); also the
+def _damped_step(A, g, mu, d):
+    """Solve (A + mu D) h = -g, D = diag(d) floored (Marquardt's scaling); also the
     predicted decrease L(0) - L(h) = 1/2 h^T (mu D h - g)."""
-    d = jnp.diag(A)
     d = jnp.maximum(d, 1e-12 * jnp.maximum(jnp.max(d), 1e-300))
     M = A + mu * jnp.diag(d)
     h = jnp.linalg.solve(M, -g)
@@ -125,9 +124,15 @@ def levenberg_marquardt(
     xtol: float = 1e-10,
     ftol: float = 1e-12,
     tau: float = 1e-3,
+    time_limit: float = math.inf,
     progress: Callable | None = print,
 ) -> OptimizeResult:
     """Levenberg-Marquardt on a residual vector.
+
+    The damping is scaled as in MINPACK (Moré 1978): D = diag(d) with d_j the largest
+    (J^T J)_jj seen so far, so a parameter whose sensitivity fades along the way (a drag
+    coefficient driven towards 0 in log space, say) keeps the step length it had, instead of
+    being given an ever longer one.
 
     Args:
         residual: ``z -> (r, ok)``: residuals (M,) and whether the simulation succeeded.
@@ -135,6 +140,7 @@ def levenberg_marquardt(
         x0: starting point (n,).
         max_iterations: iteration limit (each accepted step costs one linearisation).
         gtol, xtol, ftol: convergence tolerances (module docstring).
+        time_limit: seconds after which no new iteration starts (status 1).
         tau: initial damping mu (relative to D = diag(J^T J)).
         progress: called with one line of text per iteration (None: silent).
 
@@ -154,6 +160,7 @@ def levenberg_marquardt(
     A, g = np.asarray(A), np.asarray(g)
     mu = tau  # relative to D = diag(J^T J), which carries each parameter's scale
     nu = 2.0
+    d_scale = np.diag(A).copy()
     status, message = 1, f"maximum number of iterations ({max_iterations}) reached"
     it = 0
     sg = scaled_gradient(A, g, cost)
@@ -164,11 +171,15 @@ def levenberg_marquardt(
         status, message = 0, f"converged: scaled gradient {sg:.2e} <= gtol {gtol:g}"
     else:
         while it < max_iterations:
+            if time.perf_counter() - t_start > time_limit:
+                status, message = 1, f"time limit ({time_limit:g} s) reached"
+                break
             it += 1
             accepted = False
             rejected = 0
             while True:
-                h, predicted = _damped_step(jnp.asarray(A), jnp.asarray(g), mu)
+                h, predicted = _damped_step(jnp.asarray(A), jnp.asarray(g), mu,
+                                            jnp.asarray(d_scale))
                 h = np.asarray(h)
                 predicted = float(predicted)
                 hnorm = float(np.linalg.norm(h))
@@ -200,6 +211,7 @@ def levenberg_marquardt(
             r, ok, A, g = linearize(x)
             n_jac += 1
             A, g = np.asarray(A), np.asarray(g)
+            d_scale = np.maximum(d_scale, np.diag(A))
             cost = 0.5 * float(jnp.sum(r * r))
             sg = scaled_gradient(A, g, cost)
             history.append(dict(iteration=it, cost=cost, gradient_norm=float(np.max(np.abs(g))),

@@ -117,6 +117,12 @@ def report_dict(result: FitResult, truth: Vehicle | None = None) -> dict:
         "identifiability": {"rse_threshold": result.rse_threshold,
                             "corr_threshold": result.corr_threshold},
         "warnings": list(result.warnings),
+        "misfit": bool(result.misfit),
+        "checks": [
+            {"log": c.log, "channel": c.channel, "n": c.n, "rms_over_noise": _num(c.rms_ratio),
+             "limit": _num(c.limit), "ok": bool(c.ok)}
+            for c in result.checks
+        ],
         "notes": list(result.notes),
         "logs": logs,
         "settings": {
@@ -189,8 +195,10 @@ def save_fitted_vehicle(result: FitResult, path: str | os.PathLike,
     logs = ", ".join(log.path for log in result.problem.logs)
     header = (f"{result.vehicle.name}, fitted by auvjax fit ({result.optimizer}, "
               f"{result.iterations} iterations, "
-              f"{'converged' if result.converged else 'NOT converged'})"
-              f"\nfrom logs: {logs}")
+              f"{'converged' if result.converged else 'NOT converged: ' + result.message})"
+              + ("\nMISFIT: some channels' residuals exceed their noise (see the fit report)"
+                 if result.misfit else "")
+              + f"\nfrom logs: {logs}")
     if sources:
         header += "\n" + "\n".join(f"{k}: {v}" for k, v in sources.items())
     save_vehicle(result.vehicle, path, comments=comments, header=header)

@@ -158,10 +158,11 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--free-initial",
-        default="",
+        default="auto",
         metavar="NAMES",
         help="initial state elements to fit in every log: names (xdot, psi, "
-        "Omega1, ...) or all, pose, velocities, body, thrusters",
+        "Omega1, ...) or all, pose, velocities, body, thrusters, none (default auto: the "
+        "pose and velocities of every free-swimming log)",
     )
     p.add_argument(
         "--initial-window",
@@ -170,12 +171,23 @@ def register(sub) -> None:
         help="a channel's sample within this many seconds of a log's start gives its initial "
         "value (default 0.25)",
     )
-    p.add_argument("--max-iterations", type=int, default=50, help="per noise round (default 50)")
+    p.add_argument("--max-iterations", type=int, default=500,
+                   help="iteration limit of each final fit (default 500; the fit stops on "
+                   "convergence)")
+    p.add_argument("--time-limit", type=float, default=1800.0,
+                   help="seconds after which the fit stops, NOT converged (default 1800)")
+    p.add_argument("--global-starts", type=int, default=24,
+                   help="random starts of the global stage, tried when the local fit does not "
+                   "reach the data's noise (default 24; 0: none)")
+    p.add_argument("--no-continuation", action="store_true",
+                   help="fit the whole logs at once (default: their first 4, 8, 16 ... s first)")
+    p.add_argument("--seed", type=int, default=0, help="of the global stage's draws")
     p.add_argument(
         "--noise-rounds",
         type=int,
         default=3,
-        help="refits while re-estimating the noise from the residuals (default 3)",
+        help="refits while estimating the noise of channels whose data show none from the "
+        "residuals (default 3); channels with a given or visible noise keep it",
     )
     p.add_argument(
         "--rse-threshold",
@@ -225,6 +237,10 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--segment must be a positive number, got {args.segment!r}")
     if args.max_iterations < 1 or args.noise_rounds < 1:
         raise UserError("--max-iterations and --noise-rounds must be at least 1")
+    if not (math.isfinite(args.time_limit) and args.time_limit > 0):
+        raise UserError(f"--time-limit must be a positive number, got {args.time_limit!r}")
+    if args.global_starts < 0:
+        raise UserError(f"--global-starts must be 0 or more, got {args.global_starts}")
     if not 0 < args.rse_threshold or not 0 < args.corr_threshold <= 1:
         raise UserError("--rse-threshold must be > 0 and --corr-threshold in (0, 1]")
 
@@ -265,6 +281,10 @@ def run(args: argparse.Namespace) -> int:
         optimizer=args.optimizer,
         settings=settings,
         max_iterations=args.max_iterations,
+        time_limit=args.time_limit,
+        global_starts=args.global_starts,
+        continuation=not args.no_continuation,
+        seed=args.seed,
         noise_rounds=args.noise_rounds,
         rse_threshold=args.rse_threshold,
         corr_threshold=args.corr_threshold,
