@@ -155,6 +155,46 @@ def summarise(results: list) -> dict:
                           if not r["success"]])
 
 
+def markdown(results: list, root: Path | None = None) -> str:
+    """The study's summary table and per-group success counts, for benchmarks/README.md."""
+    s = summarise(results)
+    lines = [
+        f"{s['successes']} of {s['cases']} cases succeed ({100 * s['success_rate']:.0f}%); "
+        f"wall time per case (imports excluded, compile included): median "
+        f"{s['median_wall_s']:.0f} s, worst {s['worst_wall_s']:.0f} s, all "
+        f"{s['total_wall_s'] / 60:.0f} min.",
+        "",
+        "| group | value | successes / cases |",
+        "| --- | --- | --- |",
+    ]
+    for key, groups in s["by"].items():
+        for name, (k, n) in sorted(groups.items()):
+            lines.append(f"| {key} | {name} | {k} / {n} |")
+    ident = [p for r in results for p in r["parameters"].values() if p["identifiable"]]
+    err = np.abs([p["error_in_se"] for p in ident if p["value"] is not None])
+    rat = np.asarray([p["se_over_crb"] for p in ident if p["value"] is not None])
+    if err.size:
+        lines += [
+            "",
+            f"Coefficients the bound calls identifiable: {len(ident)} (of "
+            f"{sum(len(r['parameters']) for r in results)} fitted); |error| / reported std "
+            f"error: median {np.median(err):.2f}, 95th percentile {np.percentile(err, 95):.2f}, "
+            f"largest {err.max():.2f}; reported std error / bound: {rat.min():.2f} to "
+            f"{rat.max():.2f} (median {np.median(rat):.2f}).",
+        ]
+    if root is not None:
+        texts = [(root / f"case{r['seed']:03d}" / "fit.txt") for r in results]
+        g = [t for t in texts if t.exists() and "global stage:" in t.read_text()]
+        lines += ["", f"The global stage (random starts) ran in {len(g)} of {len(results)} "
+                  "cases; the others converged to the noise from the file's values by "
+                  "continuation alone."]
+    if s["failures"]:
+        lines += ["", "Failures:", ""]
+        for f in s["failures"]:
+            lines.append(f"- case {f['seed']}: {'; '.join(f['causes'])}")
+    return "\n".join(lines)
+
+
 def plot(results: list, path: Path) -> None:
     import matplotlib
 
@@ -162,7 +202,7 @@ def plot(results: list, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(1, 3, figsize=(15, 4.5))
-    err, rat, ident = [], [], []
+    err, rat = [], []
     for r in results:
         for p in r["parameters"].values():
             if p["identifiable"] and p["value"] is not None:
@@ -226,6 +266,7 @@ def main(argv=None) -> int:
     for f in s["failures"]:
         print("failed:", f)
     plot(results, Path(a.plot))
+    print(markdown(results, Path(a.root)))
     return 0
 
 

@@ -297,6 +297,11 @@ class ChannelCheck:
     ok: bool
 
 
+# Convergence in the statistical sense: the residuals are noise-weighted, so the cost is half a
+# chi-square, and a fall of less than 1e-3 over 5 iterations leaves nothing the data can tell.
+STALL = 1e-3
+
+
 class _Evaluator:
     """One weighting of a problem, with every evaluation a cached linearisation, and an
     optional Gaussian prior on the parameters (theta - centre) / sd, used only while a
@@ -357,7 +362,7 @@ def _continuation(problem, sigma, z, horizons, say, time_limit):
         ev = _Evaluator(problem, problem.weights(sigma, horizon=h), prior)
         left = time_limit - (time.perf_counter() - t0)
         res = levenberg_marquardt(ev.residual, ev.linearize, z, max_iterations=60, gtol=1e-4,
-                                  ftol=1e-8, time_limit=left, progress=None)
+                                  ftol=1e-8, time_limit=left, stall=10 * STALL, progress=None)
         if res.status == 3:
             say(f"  continuation: the first {h:g} s fail to simulate at this start; skipped")
             continue
@@ -378,7 +383,7 @@ def _local_fit(problem, sigma, z, say, *, optimizer, max_iterations, time_limit,
     left = max(time_limit - (time.perf_counter() - t0), 1.0)
     if optimizer == "lm":
         res = levenberg_marquardt(ev.residual, ev.linearize, z, max_iterations=max_iterations,
-                                  time_limit=left, progress=say)
+                                  time_limit=left, stall=STALL, progress=say)
     else:
         res = _bfgs(problem, ev, z, max_iterations, gradient, say)
     say(f"  {optimizer.upper()}: {res.message}; {res.iterations} iterations, cost "

@@ -125,6 +125,8 @@ def levenberg_marquardt(
     ftol: float = 1e-12,
     tau: float = 1e-3,
     time_limit: float = math.inf,
+    stall: float | None = None,
+    stall_window: int = 5,
     progress: Callable | None = print,
 ) -> OptimizeResult:
     """Levenberg-Marquardt on a residual vector.
@@ -141,6 +143,10 @@ def levenberg_marquardt(
         max_iterations: iteration limit (each accepted step costs one linearisation).
         gtol, xtol, ftol: convergence tolerances (module docstring).
         time_limit: seconds after which no new iteration starts (status 1).
+        stall: converged when the cost fell by less than this (absolute) over the last
+            ``stall_window`` iterations. For noise-weighted residuals the cost is half a
+            chi-square, so 1e-3 means the fit is statistically at its optimum: what is left
+            of the descent is a creep along directions the data barely see.
         tau: initial damping mu (relative to D = diag(J^T J)).
         progress: called with one line of text per iteration (None: silent).
 
@@ -228,6 +234,14 @@ def levenberg_marquardt(
                     f"converged: relative cost decrease {decrease / cost:.1e} <= ftol"
                 )
                 break
+            if stall is not None and len(history) > stall_window:
+                fell = history[-1 - stall_window]["cost"] - cost
+                if fell < stall:
+                    status, message = 0, (
+                        f"converged: the cost fell by {fell:.2g} (< {stall:g}) over the last "
+                        f"{stall_window} iterations"
+                    )
+                    break
             if hnorm <= xtol * (float(np.linalg.norm(x)) + xtol):
                 status, message = 0, f"converged: step {hnorm:.2e} below xtol"
                 break

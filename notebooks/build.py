@@ -371,14 +371,15 @@ for ax, ch in zip(axes, ("z", "psi", "current1")):
 ## Fit the free-swimming logs
 
 Drag coefficients, rotational drag and each thruster's duct coefficients gamma and dbeta are
-free; the turn is held out for validation. Levenberg-Marquardt with forward-mode Jacobians
-through the simulator; the initial pose and velocities of each log are fitted too (sensor
-noise in the first samples would otherwise bias the fit)."""),
+free; the turn is held out for validation. `fit`'s defaults: Levenberg-Marquardt with
+forward-mode Jacobians through the simulator, first on the first 4, 8, 16 s of every log and
+then on the whole logs (continuation), with the initial pose and velocities of each log fitted
+too (sensor noise in the first samples would otherwise bias the fit), and every channel
+weighted by the noise its own data show."""),
         code("""
 fit_logs = [logs[n] for n in ("dive", "surge", "zigzag")]
 free = "drag.cd,drag.rotational,thrusters.*.gamma,thrusters.*.dbeta"
-result = fit(start, fit_logs, free, settings=Settings(dt=0.005, free_initial=("body",)),
-             progress=None)
+result = fit(start, fit_logs, free, settings=Settings(dt=0.005), progress=None)
 print(result.message, f"| {result.iterations} iterations, {result.wall_time_s:.1f} s "
       f"({result.compile_time_s:.1f} s compiling)")
 truth_cmp = truth_comparison(result, truth)
@@ -391,13 +392,16 @@ for e in result.estimates:
         md("""
 ## Uncertainty and identifiability
 
-Standard errors come from the Gauss-Newton Hessian at the optimum, scaled by the residual
-variance; a parameter is flagged when its relative standard error exceeds 2% or it is more
-than 0.95 correlated with another. The warnings name what these logs cannot separate (and so
-what a further test should excite)."""),
+Standard errors come from the Gauss-Newton Hessian at the optimum (with the noise the data
+show, widened if the residuals exceed it); a parameter is flagged when its relative standard
+error exceeds 2% or it is more than 0.95 correlated with another. The warnings name what these
+logs cannot separate (and so what a further test should excite). Every channel of every log
+is also checked against its noise: a misfit would be named here too."""),
         code("""
 for w in result.warnings:
     print("warning:", w)
+print("misfit:", result.misfit, "| worst channel:",
+      max(result.checks, key=lambda c: c.rms_ratio))
 n = len(result.estimates)
 corr = np.asarray(result.correlation)[:n, :n]
 fig, ax = plt.subplots(figsize=(6.5, 5.5))
