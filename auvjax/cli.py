@@ -42,6 +42,14 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"auvjax {args.command}: interrupted", file=sys.stderr)
         return 130
+    except MemoryError as exc:  # a size check missed it: still one line, a failed run
+        detail = f": {exc}" if str(exc) else ""
+        print(f"auvjax {args.command}: error: out of memory{detail}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # a file the checks could not foresee (disk full, a race)
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"auvjax {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

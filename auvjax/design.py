@@ -53,6 +53,7 @@ from auvjax.vehicle import Vehicle, VehicleError, check_values, get_value, set_v
 
 __all__ = [
     "DesignError",
+    "DesignRunError",
     "DesignVariable",
     "DesignResult",
     "GridResult",
@@ -69,6 +70,13 @@ __all__ = [
 
 class DesignError(UserError):
     """A design problem that cannot be posed as asked (bad variable, bounds or objective)."""
+
+
+class DesignRunError(DesignError):
+    """A run the optimiser or the grid needed failed (the start diverged, every grid point
+    failed): a failed run, exit status 1."""
+
+    exit_code = 1
 
 
 _DEG = math.pi / 180.0
@@ -458,12 +466,14 @@ def optimize(
     J0, _, code0 = evaluate(jnp.asarray(p_init, dtype), *args)
     J0 = float(J0)
     if int(code0) != OK:
-        raise DesignError(
+        raise DesignRunError(
             "the run of the starting design failed (diverged or reached the "
             "Euler singularity); choose another start"
         )
     if not (math.isfinite(J0) and J0 > 0):
-        raise DesignError(f"objective at the start is {J0!r}; need a finite value > 0 to scale by")
+        raise DesignRunError(
+            f"objective at the start is {J0!r}; need a finite value > 0 to scale by"
+        )
 
     history: list[list[float]] = []
 
@@ -586,10 +596,10 @@ def grid_search(
     wall = time.perf_counter() - t0
     J = res.column("objective")
     if not np.isfinite(J).any():
-        raise DesignError("grid: every run failed")
+        raise DesignRunError("grid: every run failed")
     best = variants.values[int(np.nanargmin(J))]
     prob = _problem(vehicle, scenario, variables, fn, THETA_LIMIT_DEG)
     J_best, code = prob.value(best)
     if code != OK:
-        raise DesignError("grid: the best point's single run failed")
+        raise DesignRunError("grid: the best point's single run failed")
     return GridResult(axes, variants.values, J, best, J_best, len(variants), wall)

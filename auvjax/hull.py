@@ -415,6 +415,11 @@ def estimate_vehicle(
         raise HullError(f"cg: {_show(cg)} lies outside the box (half sizes {_show(half)})")
     cb_given = cb is not None
     cb = _vector("cb", SEED_CB if cb is None else cb, 3)
+    if np.any(np.abs(cb) > half):
+        default = "" if cb_given else " (the default 2 cm above the centre: give cb inside it)"
+        raise HullError(
+            f"cb: {_show(cb)} lies outside the box (half sizes {_show(half)}){default}"
+        )
     weight = m * g
     if buoyancy is None:
         B = weight

@@ -1,7 +1,9 @@
 """File output at the edge: atomic writes and the log CSV of ``formats.md``.
 
 Every file is written whole or not at all: to a temporary file in the target's folder, then
-renamed over the target (``os.replace`` is atomic on POSIX and Windows).
+renamed over the target (``os.replace`` is atomic on POSIX and Windows). The file gets the
+permissions a plain ``open`` would give it (0666 less the umask), or keeps those of the file it
+replaces. A failure to write raises :class:`OutputError` naming the file.
 """
 
 from __future__ import annotations
@@ -10,13 +12,41 @@ import contextlib
 import io
 import math
 import os
+import stat
 import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_path", "write_log", "format_log"]
+from auvjax.errors import UserError
+
+__all__ = [
+    "OutputError",
+    "atomic_write_text",
+    "atomic_write_bytes",
+    "atomic_path",
+    "write_log",
+    "format_log",
+    "output_mode",
+]
+
+
+class OutputError(UserError):
+    """An output file that could not be written (after the compute: exit status 1)."""
+
+    exit_code = 1
+
+
+def output_mode(path: str | os.PathLike) -> int:
+    """The permission bits a new output file gets: those of the file it replaces, else
+    0666 less the process's umask (what ``open(path, "w")`` would give)."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
 
 
 @contextlib.contextmanager
@@ -25,19 +55,30 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None):
 
     For writers that want a file name (``matplotlib.savefig``). On an exception the temporary
     file is removed and ``path`` is left as it was.
+
+    Raises:
+        OutputError: the folder cannot be made or written, or the rename fails (naming the
+            file and the reason), instead of an ``OSError``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(
-        prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=path.parent
-    )
-    os.close(fd)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=path.parent
+        )
+        os.close(fd)
+        mode = output_mode(path)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
     try:
         yield Path(tmp)
+        os.chmod(tmp, mode)  # mkstemp made it 0600; set after writing (the mode may be 0444)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
         raise
 
 

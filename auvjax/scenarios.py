@@ -80,6 +80,49 @@ class Scenario:
             self.description,
         )
 
+    def check_times(self, source: str | None = None) -> tuple[int, int]:
+        """Check duration, dt and output_dt together; (steps per output, outputs).
+
+        Raises:
+            ScenarioError: naming ``source`` (the file or builtin, and any options applied):
+                a step longer than the output interval or the duration, or one that is not a
+                whole multiple of the next.
+        """
+        from auvjax.integrate import time_grid
+
+        where = source or f"scenario {self.name!r}"
+        d, dt, out = self.duration, self.dt, self.output_dt
+        for name, value in (("duration", d), ("dt", dt), ("output_dt", out)):
+            if not (math.isfinite(value) and value > 0):
+                raise ScenarioError(f"{where}: {name} must be a positive number, got {value!r}")
+        if dt > d:
+            raise ScenarioError(f"{where}: dt = {dt:g} s is longer than the duration {d:g} s")
+        if out > d:
+            raise ScenarioError(
+                f"{where}: output_dt = {out:g} s is longer than the duration {d:g} s"
+            )
+        if dt > out:
+            raise ScenarioError(
+                f"{where}: dt = {dt:g} s is longer than the output interval output_dt = {out:g} s"
+            )
+        try:
+            return time_grid(d, dt, out)
+        except UserError as exc:
+            raise ScenarioError(f"{where}: {exc}") from None
+
+    def warnings(self, source: str | None = None, max_volts: float = 60.0) -> list[str]:
+        """Implausible inputs, as messages: a voltage beyond ``max_volts`` in magnitude."""
+        where = source or f"scenario {self.name!r}"
+        out = []
+        for k, pts in sorted(self.voltages.items()):
+            peak = max(abs(v) for _, v in pts)
+            if peak > max_volts:
+                out.append(
+                    f"{where}: voltages.V{k} reaches {peak:g} V (more than {max_volts:g} V; "
+                    "the seed's thrusters run at 12 V): a typo?"
+                )
+        return out
+
     def check(self, vehicle: Vehicle, source: str | None = None) -> None:
         """Raise :class:`ScenarioError` if the scenario does not fit the vehicle."""
         where = f"{source or 'scenario ' + repr(self.name)}"
@@ -189,14 +232,19 @@ def load_scenario(path: str | os.PathLike, vehicle: Vehicle) -> Scenario:
             raise ScenarioError(f"{where}: voltages.{key}: thruster {k} given twice")
         ok = isinstance(pts, list) and pts and all(
             isinstance(p, list) and len(p) == 2 and all(
-                isinstance(q, int | float) and not isinstance(q, bool) and math.isfinite(q)
-                for q in p)
+                isinstance(q, int | float) and not isinstance(q, bool) for q in p)
             for p in pts
         )
         if not ok:
             raise ScenarioError(
                 f"{where}: voltages.{key}: expected a non-empty list of [t, V] number pairs"
             )
+        for j, (t, v) in enumerate(pts):
+            if not (math.isfinite(t) and math.isfinite(v)):
+                raise ScenarioError(
+                    f"{where}: voltages.{key}: point {j + 1} [{t!r}, {v!r}]: non-finite "
+                    f"{'time' if not math.isfinite(t) else 'voltage'}"
+                )
         times = [p[0] for p in pts]
         if any(b <= a for a, b in zip(times, times[1:], strict=False)):
             raise ScenarioError(f"{where}: voltages.{key}: times must be strictly increasing")

@@ -19,17 +19,23 @@ of merit of :mod:`auvjax.metrics` and any user metrics. How it runs:
 - **Processes.** Under ``jax.distributed`` process p of P runs the blocks j with j % P == p and
   appends its rows to ``<out>.part<p>``; at the end the rows are gathered
   (``multihost_utils.process_allgather``) and process 0 writes the one merged file.
-- **Files.** Rows are appended whole (one write per chunk) as chunks finish. ``resume=True``
-  reads the file (and any part files), checks that it was written by the same sweep, keeps
-  the blocks that are complete and runs the rest; the finished file is the same, byte for
-  byte, as an uninterrupted run's. The sweep CSV has ``# key: value`` metadata lines (as the
-  log format), one header line and one row per variant, sorted by ``variant``::
+- **Files.** The file is written whole or not at all: rows are appended whole (one write per
+  chunk) as chunks finish to ``<out>.unfinished`` beside it (``<out>.part<p>`` per process),
+  and ``out`` is written whole (atomically) from them at the end, so an earlier ``out`` stays
+  as it was until the new one replaces it. ``resume=True`` reads the unfinished file, the
+  part files and ``out``, checks that they were written by the same sweep (any ``block``: rows
+  do not depend on it), keeps the blocks that are complete and runs the rest; the finished
+  file is the same, byte for byte, as an uninterrupted run's. The sweep CSV has
+  ``# key: value`` metadata lines (as the log format), one header line and one row per
+  variant, sorted by ``variant``::
 
       variant, <varied columns>, status, <metrics>, <user metrics>, fail_time, reason
 
   ``status`` is ``ok`` or ``failed``; a failed variant (non-finite state, or the pitch reached
   the Euler-angle singularity) has empty metric cells, the time of the failure [s] and the
-  reason, and the rest of the batch completes.
+  reason, and the rest of the batch completes. A variant whose run completes but whose metric
+  (a user metric, typically) is NaN is failed too, with the reason ``metric 'NAME' is NaN``
+  and no fail time.
 
 Varied values: any scalar path of the vehicle (``body.mass``, ``drag.cp_pos[0][2]``,
 ``thrusters.port.position[2]``), a glob or a comma list that sets every match to the same
@@ -98,6 +104,8 @@ __all__ = [
     "read_table",
     "sweep",
     "read_sweep",
+    "count_vary",
+    "unfinished_path",
     "variant_vehicle",
     "normalise_directions",
     "use_host_devices",
@@ -165,6 +173,12 @@ def parse_range(text: str, where: str = "range") -> np.ndarray:
         SweepError: not three fields, a non-number, COUNT not a whole number >= 1 (an empty
             range), or COUNT 1 with START != STOP.
     """
+    start, stop, count = _range_spec(text, where)
+    return np.linspace(start, stop, count)
+
+
+def _range_spec(text: str, where: str) -> tuple[float, float, int]:
+    """``"START:STOP:COUNT"`` -> (START, STOP, COUNT), checked (see :func:`parse_range`)."""
     parts = text.strip().split(":")
     if len(parts) != 3:
         raise SweepError(f"{where}: expected {_RANGE_HELP}, got {text!r}")
@@ -185,7 +199,7 @@ def parse_range(text: str, where: str = "range") -> np.ndarray:
         raise SweepError(f"{where}: empty range (COUNT = {count}); expected {_RANGE_HELP}")
     if count == 1 and ends[0] != ends[1]:
         raise SweepError(f"{where}: COUNT 1 needs START == STOP, got {text!r}")
-    return np.linspace(ends[0], ends[1], count)
+    return ends[0], ends[1], count
 
 
 def _finish(vehicle, columns, targets, values, source, where) -> Variants:
@@ -244,6 +258,23 @@ def grid(vehicle: Vehicle, ranges: Mapping[str, str | Sequence[float] | np.ndarr
 
 def parse_vary(vehicle: Vehicle, items: Sequence[str]) -> Variants:
     """Grid from ``--vary SPEC=START:STOP:COUNT`` options (repeatable), the first slowest."""
+    return grid(vehicle, _vary_ranges(items))
+
+
+def count_vary(items: Sequence[str]) -> int:
+    """The number of variants ``--vary`` options make, before any array is built (so that a
+    command can refuse a grid too big for memory or time up front).
+
+    Raises:
+        SweepError: the same syntax errors as :func:`parse_vary`.
+    """
+    n = 1
+    for spec, rng in _vary_ranges(items).items():
+        n *= _range_spec(rng, f"--vary {spec}")[2]
+    return n
+
+
+def _vary_ranges(items: Sequence[str]) -> dict[str, str]:
     ranges: dict[str, str] = {}
     for item in items:
         if "=" not in item:
@@ -254,7 +285,7 @@ def parse_vary(vehicle: Vehicle, items: Sequence[str]) -> Variants:
         if spec.strip() in ranges:
             raise SweepError(f"--vary {item!r}: {spec.strip()} is varied twice")
         ranges[spec.strip()] = rng
-    return grid(vehicle, ranges)
+    return ranges
 
 
 def table(vehicle: Vehicle, columns: Mapping[str, Sequence[float]], source="table") -> Variants:
@@ -414,6 +445,16 @@ _REASONS = {
     NON_FINITE: "state became non-finite",
     SINGULAR: "pitch reached the Euler-angle singularity (|theta| >= {limit:g} deg)",
 }
+# A run that completed with a NaN metric: code NAN_METRIC + the metric's index in the names.
+NAN_METRIC = 16
+
+
+def _reason(code: int, limit: float, names: Sequence[str]) -> str:
+    if code == OK:
+        return ""
+    if code >= NAN_METRIC:
+        return f"metric {names[code - NAN_METRIC]!r} is NaN"
+    return _REASONS[code].format(limit=limit)
 
 
 class SweepResult(NamedTuple):
@@ -460,8 +501,7 @@ class SweepResult(NamedTuple):
 
     def reason(self, i: int) -> str:
         """Why variant i failed ("" when it did not)."""
-        c = int(self.code[i])
-        return _REASONS[c].format(limit=self.theta_limit_deg) if c != OK else ""
+        return _reason(int(self.code[i]), self.theta_limit_deg, self.names)
 
 
 def _sha(text: str) -> str:
@@ -504,7 +544,7 @@ class _Plan:
         return range(j * self.block, min((j + 1) * self.block, len(self.variants)))
 
     def reason(self, code: int) -> str:
-        return _REASONS[code].format(limit=self.theta_limit) if code else ""
+        return _reason(code, self.theta_limit, self.names)
 
     def row_cells(self, i: int, rec: np.ndarray) -> list[str]:
         """rec = [code, fail_time, metric values...] -> the CSV cells of variant i."""
@@ -549,7 +589,8 @@ class _Plan:
             )
         status = cells[1 + nc]
         reason = cells[-1]
-        codes = {self.reason(c): c for c in (NON_FINITE, SINGULAR)}
+        failures = (NON_FINITE, SINGULAR, *(NAN_METRIC + j for j in range(len(self.names))))
+        codes = {self.reason(c): c for c in failures}
         if status == "ok" and reason == "":
             code = OK
         elif status == "failed" and reason in codes:
@@ -584,7 +625,7 @@ def _read_file(plan: _Plan, path: Path) -> dict[int, np.ndarray]:
         meta[key.strip()] = value.strip()
         n += 1
     for key, want in plan.meta.items():
-        if key == "sweep":
+        if key in ("sweep", "block"):  # rows do not depend on the block (complete ones are kept)
             continue
         if meta.get(key) != want:
             raise SweepError(
@@ -790,6 +831,13 @@ def _parts(out: Path) -> list[Path]:
     return sorted(Path(p) for p in glob.glob(glob.escape(str(out)) + ".part*"))
 
 
+def unfinished_path(out: str | os.PathLike) -> Path:
+    """``<out>.unfinished``: where a one-process sweep appends its rows as chunks finish
+    (``--resume`` reads it); removed once ``out`` is written whole."""
+    out = Path(out)
+    return out.with_name(out.name + ".unfinished")
+
+
 def sweep(
     vehicle: Vehicle,
     scenario: Scenario,
@@ -813,8 +861,11 @@ def sweep(
             ``traj`` is a :class:`~auvjax.integrate.Trajectory` (t (T,), x (T, 12 + 2n),
             volts (T, n)) at the output interval and ``vehicle`` that variant's vehicle.
             Traced with jax (jnp functions only); checked on a dummy trajectory first.
-        out: sweep CSV to write (rows appended as chunks finish), or None to keep in memory.
-        resume: keep the rows already in ``out`` (and its part files) and run the rest.
+        out: sweep CSV to write, or None to keep in memory. Rows are appended to
+            :func:`unfinished_path` (one process) or ``<out>.part<p>`` as chunks finish, and
+            ``out`` is written whole at the end: an existing ``out`` stays until then.
+        resume: keep the rows already in ``out``, its unfinished file and its part files
+            (those of complete blocks) and run the rest.
         block: variants per device per chunk (default 128 on CPU, 1024 on accelerators,
             smaller to keep a chunk within ~1 GB per device).
         devices: use the first ``devices`` local JAX devices (default all).
@@ -844,7 +895,7 @@ def sweep(
     target = None
     if out is not None:
         recs = _prepare_files(plan, out, resume, nproc, proc)
-        target = out if nproc == 1 else Path(f"{out}.part{proc}")
+        target = unfinished_path(out) if nproc == 1 else Path(f"{out}.part{proc}")
     done_blocks = {j for j in range(plan.n_blocks) if all(i in recs for i in plan.block_range(j))}
     mine = [j for j in range(plan.n_blocks) if j % nproc == proc and j not in done_blocks]
     chunks = [mine[c : c + nd] for c in range(0, len(mine), nd)]
@@ -922,6 +973,8 @@ def sweep(
         for p in _parts(out):
             if proc == 0 or p == Path(f"{out}.part{proc}"):
                 p.unlink(missing_ok=True)
+        if proc == 0:
+            unfinished_path(out).unlink(missing_ok=True)
     # The result holds the values as the file does (12 significant digits).
     order = sorted(recs)
     table_ = np.stack([recs[i] for i in order])
@@ -965,35 +1018,51 @@ def _collect(plan: _Plan, blocks, result, dt: float) -> dict[int, np.ndarray]:
             c = int(code[col])
             m = values[:, col].astype(np.float64) if c == OK else np.full(values.shape[0], np.nan)
             fail_time = int(step[col]) * dt if c != OK else math.nan
+            if c == OK and np.isnan(m).any():  # never an empty cell in an ok row
+                c = NAN_METRIC + int(np.flatnonzero(np.isnan(m))[0])
+                m = np.full(values.shape[0], np.nan)
             new[i] = np.concatenate([[c, fail_time], m])
     return new
 
 
 def _prepare_files(plan: _Plan, out: Path, resume: bool, nproc: int, proc: int):
-    """Check or start the sweep file (and this process's part file); return the done rows."""
+    """Read what a resumed sweep has done and start the file(s) this process appends to
+    (``<out>.unfinished`` or ``<out>.part<p>``); ``out`` itself is not touched until the end.
+
+    Returns:
+        The records of complete blocks already done (empty unless ``resume``).
+    """
     from jax.experimental import multihost_utils
 
     recs: dict[int, np.ndarray] = {}
     part = Path(f"{out}.part{proc}")
+    unfinished = unfinished_path(out)
     if resume:
-        for src in ([out] if out.exists() else []) + _parts(out):
+        partial = ([unfinished] if unfinished.exists() else []) + _parts(out)
+        for src in partial:
             for i, r in _read_file(plan, src).items():
                 recs.setdefault(i, r)
+        if out.exists():
+            try:
+                for i, r in _read_file(plan, out).items():
+                    recs.setdefault(i, r)
+            except SweepError:
+                # With this sweep's unfinished rows beside it, ``out`` is the earlier file a
+                # new sweep is to replace; alone, it must be this sweep's.
+                if not partial:
+                    raise
         recs = _complete(plan, recs)
     if nproc > 1:
         multihost_utils.sync_global_devices("auvjax-sweep-read")
     # Rewrite what this process appends to: header plus the complete rows it holds.
     if nproc == 1:
-        atomic_write_text(out, plan.head_text() + plan.format_rows(recs))
+        atomic_write_text(unfinished, plan.head_text() + plan.format_rows(recs))
         for p in _parts(out):  # merged into the file above
             p.unlink(missing_ok=True)
     else:
-        if proc == 0:
-            if not resume:
-                for p in _parts(out):
-                    p.unlink(missing_ok=True)
-            if not (resume and out.exists()):
-                atomic_write_text(out, plan.head_text())
+        if proc == 0 and not resume:
+            for p in _parts(out):
+                p.unlink(missing_ok=True)
         multihost_utils.sync_global_devices("auvjax-sweep-cleaned")
         own = {i: r for i, r in recs.items() if (i // plan.block) % nproc == proc}
         atomic_write_text(part, plan.head_text() + plan.format_rows(own))

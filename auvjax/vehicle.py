@@ -51,6 +51,8 @@ __all__ = [
     "set_values",
     "batch_vehicle",
     "scalar_paths",
+    "check_values",
+    "check_vehicle",
 ]
 
 
@@ -135,6 +137,25 @@ class Thruster:
     dbeta: jax.Array = None
     cl_max: jax.Array = None
     cd_max: jax.Array = None
+    # Optional (None when absent; see _THRUSTER_OPTIONAL): the blade map in reverse, and an
+    # ESC between a pulse-width command and the motor (auvjax.esc).
+    cl_max_reverse: jax.Array = None
+    cd_max_reverse: jax.Array = None
+    esc_neutral: jax.Array = None
+    esc_span: jax.Array = None
+    esc_deadband: jax.Array = None
+    esc_min_duty: jax.Array = None
+    esc_idle_current: jax.Array = None
+
+    @property
+    def asymmetric(self) -> bool:
+        """Whether the blade map has its own reverse coefficients (static)."""
+        return self.cl_max_reverse is not None
+
+    @property
+    def has_esc(self) -> bool:
+        """Whether the thruster is driven through an ESC (static)."""
+        return self.esc_deadband is not None
 
 
 @jax.tree_util.register_dataclass
@@ -201,7 +222,25 @@ _THRUSTER_SCHEMA = {
     "cl_max": ((), _NONNEG),
     "cd_max": ((), _NONNEG),
 }
-# Optional keys (documented in README): none besides a free-text description.
+# Optional thruster keys (README "Thruster options"), in two groups: a group is present when
+# any of its keys is, and its missing keys take their defaults (None: the forward value).
+# Files without them mean exactly what they meant before (model.md's symmetric map, voltage
+# inputs).
+_THRUSTER_OPTIONAL = {
+    "cl_max_reverse": ((), _NONNEG),  # CLmax when the propeller turns backwards
+    "cd_max_reverse": ((), _NONNEG),
+    "esc_neutral": ((), _ANY),  # pulse width of zero output [us]
+    "esc_span": ((), _POS),  # pulse width from neutral to full output [us]
+    "esc_deadband": ((), _NONNEG),  # +- pulse width around neutral with no output [us]
+    "esc_min_duty": ((), "fraction"),  # duty cycle just outside the dead band, in [0, 1)
+    "esc_idle_current": ((), _NONNEG),  # supply current of a running ESC + motor at no load [A]
+}
+_OPTIONAL_GROUPS = {
+    "reverse": {"cl_max_reverse": "cl_max", "cd_max_reverse": "cd_max"},
+    "esc": {"esc_neutral": 1500.0, "esc_span": 400.0, "esc_deadband": 0.0,
+            "esc_min_duty": 0.0, "esc_idle_current": 0.0},
+}
+# Optional keys (documented in README): a free-text description.
 _TOP_OPTIONAL = {"description"}
 
 _GROUPS = {"body": (Body, _BODY_SCHEMA), "drag": (Drag, _DRAG_SCHEMA)}
@@ -245,6 +284,8 @@ def _check_array(where: str, key: str, value, shape, rule) -> np.ndarray:
             raise VehicleError(f"{where}{key}: diagonal moments must be > 0, got {value!r}")
         if not np.all(np.linalg.eigvalsh(arr) > 0):
             raise VehicleError(f"{where}{key}: must be positive definite, got {value!r}")
+    if rule == "fraction" and not np.all((arr >= 0) & (arr < 1)):
+        raise VehicleError(f"{where}{key}: must be in [0, 1), got {value!r}")
     if rule == "direction":
         norm = float(np.linalg.norm(arr))
         if not norm > 1e-9:
@@ -323,7 +364,21 @@ def parse_thrusters(raw: Any, source: str = "<vehicle>") -> tuple[Thruster, ...]
     for k, table in enumerate(raw):
         label = table.get("name") if isinstance(table.get("name"), str) else None
         where = f"{pre}[[thrusters]] #{k + 1}{f' ({label})' if label else ''}."
-        thrusters.append(_build_group(Thruster, _THRUSTER_SCHEMA, where, table))
+        required = {k: v for k, v in table.items() if k not in _THRUSTER_OPTIONAL}
+        th = _build_group(Thruster, _THRUSTER_SCHEMA, where, required)
+        extra = {}
+        for defaults in _OPTIONAL_GROUPS.values():
+            if not any(k in table for k in defaults):
+                continue
+            for key, default in defaults.items():
+                if key in table:
+                    value = _check_array(where, key, table[key], *_THRUSTER_OPTIONAL[key])
+                elif isinstance(default, str):
+                    value = np.asarray(getattr(th, default))
+                else:
+                    value = np.asarray(default)
+                extra[key] = jnp.asarray(value)
+        thrusters.append(dataclasses.replace(th, **extra) if extra else th)
     names = [t.name for t in thrusters]
     for k, n in enumerate(names):
         if names.index(n) != k:
@@ -335,7 +390,8 @@ def parse_thrusters(raw: Any, source: str = "<vehicle>") -> tuple[Thruster, ...]
     return tuple(thrusters)
 
 
-_BUILTIN = {"auviking": "auviking.toml", "auviking-calibrated": "auviking-calibrated.toml"}
+_BUILTIN = {"auviking": "auviking.toml", "auviking-calibrated": "auviking-calibrated.toml",
+            "t200-box": "t200-box.toml"}
 
 
 def builtin_vehicles() -> dict[str, Path]:
@@ -440,10 +496,29 @@ def dump_vehicle(
         obj = getattr(vehicle, group)
         for f in dataclasses.fields(obj):
             out.append(line(f.name, _fmt_array(getattr(obj, f.name)), f"{group}.{f.name}"))
-    for t in vehicle.thrusters:
+    out.append(dump_thrusters(vehicle.thrusters, comments).rstrip("\n"))
+    return "\n".join(out) + "\n"
+
+
+def dump_thrusters(thrusters, comments: Mapping[str, str] | None = None,
+                   header: str = "") -> str:
+    """``[[thrusters]]`` tables as TOML text (the vehicle-file layout; optional keys only where
+    the thruster has them): a thruster file for :func:`load_thrusters`.
+
+    ``comments``: ``{"thrusters.<name>.<key>": text}`` end-of-line comments.
+    """
+    comments = dict(comments or {})
+    out = [f"# {h}" if h else "#" for h in header.splitlines()] if header else []
+
+    def line(key, value, path):
+        text = f"{key} = {value}"
+        note = comments.get(path)
+        return f"{text}   # {note}" if note else text
+
+    for t in thrusters:
         out += ["", "[[thrusters]]", line("name", _toml_str(t.name), f"thrusters.{t.name}.name")]
         for f in dataclasses.fields(t):
-            if f.name != "name":
+            if f.name != "name" and getattr(t, f.name) is not None:
                 out.append(
                     line(f.name, _fmt_array(getattr(t, f.name)), f"thrusters.{t.name}.{f.name}")
                 )
@@ -455,9 +530,16 @@ def _toml_str(s: str) -> str:
 
 
 def save_vehicle(vehicle: Vehicle, path: str | os.PathLike, **kwargs) -> None:
-    """Write :func:`dump_vehicle` output atomically (temporary file, then rename)."""
+    """Write :func:`dump_vehicle` output atomically (temporary file, then rename).
+
+    Raises:
+        VehicleError: the vehicle breaks the rules :func:`load_vehicle` applies
+            (:func:`check_vehicle`); nothing is written, so no file is ever saved that
+            loading it would refuse.
+    """
     from auvjax.io import atomic_write_text
 
+    check_vehicle(vehicle, f"{path} (not written)")
     atomic_write_text(path, dump_vehicle(vehicle, **kwargs))
 
 
@@ -483,6 +565,9 @@ def _leaves(vehicle: Vehicle) -> list[_Leaf]:
     for i, t in enumerate(vehicle.thrusters):
         for k, spec in _THRUSTER_SCHEMA.items():
             if spec != "str":
+                out.append(_Leaf(("thrusters", i, k), spec[0], f"thrusters.{t.name}.{k}"))
+        for k, spec in _THRUSTER_OPTIONAL.items():
+            if getattr(t, k) is not None:
                 out.append(_Leaf(("thrusters", i, k), spec[0], f"thrusters.{t.name}.{k}"))
     return out
 
@@ -645,11 +730,16 @@ def check_values(vehicle: Vehicle, values: Mapping[str, Any], where: str = "") -
     resolved = {
         p: (_one(vehicle, p), np.atleast_1d(np.asarray(v, np.float64))) for p, v in values.items()
     }
+    batched = any(np.ndim(v) > 0 for v in values.values())
+
+    def variant(i) -> str:  # which variant, when the values are one per variant
+        return f" (variant {i})" if batched else ""
+
     for path, (_, arr) in resolved.items():
         bad = np.flatnonzero(~np.isfinite(arr))
         if bad.size:
             raise VehicleError(
-                f"{pre}{path}: non-finite value {float(arr[bad[0]])!r} (variant {bad[0]})"
+                f"{pre}{path}: non-finite value {float(arr[bad[0]])!r}{variant(bad[0])}"
             )
     by_leaf: dict[tuple, list] = {}
     for path, ((lf, ix), arr) in resolved.items():
@@ -658,19 +748,20 @@ def check_values(vehicle: Vehicle, values: Mapping[str, Any], where: str = "") -
         lf = entries[0][1]
         key = lf.chain[-1]
         if lf.chain[0] == "thrusters":
-            rule = _THRUSTER_SCHEMA[key][1]
+            rule = {**_THRUSTER_SCHEMA, **_THRUSTER_OPTIONAL}[key][1]
         elif lf.chain[0] in _GROUPS:
             rule = _GROUPS[lf.chain[0]][1][key][1]
         else:
             rule = _TOP_SCHEMA[key][1]
-        if rule in (_POS, _NONNEG):
+        if rule in (_POS, _NONNEG, "fraction"):
             for path, _, _, arr in entries:
-                bad = np.flatnonzero(arr <= 0 if rule == _POS else arr < 0)
+                bad = np.flatnonzero(arr <= 0 if rule == _POS else
+                                     (arr < 0) | (arr >= 1) if rule == "fraction" else arr < 0)
                 if bad.size:
-                    sign = "> 0" if rule == _POS else ">= 0"
+                    sign = {_POS: "> 0", _NONNEG: ">= 0"}.get(rule, "in [0, 1)")
                     raise VehicleError(
-                        f"{pre}{path}: must be {sign}, got {float(arr[bad[0]])!r} "
-                        f"(variant {bad[0]})"
+                        f"{pre}{path}: must be {sign}, got {float(arr[bad[0]])!r}"
+                        f"{variant(bad[0])}"
                     )
         elif rule in ("inertia", "direction"):
             n = max(arr.size for *_, arr in entries)
@@ -689,6 +780,32 @@ def check_values(vehicle: Vehicle, values: Mapping[str, Any], where: str = "") -
                 what = "zero-length thruster direction"
             bad = np.flatnonzero(~ok)
             if bad.size:
-                raise VehicleError(
-                    f"{pre}{paths}: {what} {full[bad[0]].tolist()} (variant {bad[0]})"
-                )
+                raise VehicleError(f"{pre}{paths}: {what} {full[bad[0]].tolist()}{variant(bad[0])}")
+
+
+def check_vehicle(vehicle: Vehicle, where: str = "vehicle") -> None:
+    """Check a whole (unbatched) vehicle by the rules :func:`load_vehicle` applies to a file.
+
+    For vehicles made in code (fitted, optimised, overridden): every leaf of its schema shape,
+    finite, with its sign; the inertia symmetric positive definite; thruster directions
+    non-zero. A vehicle that passes can be written and loaded back.
+
+    Raises:
+        VehicleError: ``where: group.key: what is wrong`` (e.g. ``fitted vehicle: drag.cd:
+            must be >= 0, got [-0.2, 1.07, 1.07]``).
+    """
+    pre = f"{where}: "
+
+    def leaf(obj, key):
+        return np.asarray(getattr(obj, key), np.float64).tolist()
+
+    for key in ("rho", "g"):
+        _check_array(pre, key, leaf(vehicle, key), *_TOP_SCHEMA[key])
+    for group, (_, schema) in _GROUPS.items():
+        obj = getattr(vehicle, group)
+        for key, spec in schema.items():
+            _check_array(f"{pre}{group}.", key, leaf(obj, key), *spec)
+    for t in vehicle.thrusters:
+        for key, spec in {**_THRUSTER_SCHEMA, **_THRUSTER_OPTIONAL}.items():
+            if spec != "str" and getattr(t, key) is not None:
+                _check_array(f"{pre}thrusters.{t.name}.", key, leaf(t, key), *spec)

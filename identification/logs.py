@@ -8,7 +8,8 @@ their samples); the measured channels are any subset of
                                             velocity and rates)
     Omega<k> Ua<k> thrust<k> current<k>   (per thruster, k 1-based)
 
-An empty cell is a missing sample (sensors run at different rates), stored as NaN. ``# mode:``
+An empty cell is a missing sample (sensors run at different rates), stored as NaN; only an empty
+cell is (a ``nan`` or ``inf`` text is refused, as any other non-number). ``# mode:``
 is ``free`` (the default when absent) or ``bench``. In bench mode the ``V<k>`` columns present
 say which thrusters are on the bench and ``U<k>`` gives thruster k's inflow (0 where the column
 is absent); the vehicle is held, so body channels are kept but ignored. Any other column is kept
@@ -42,6 +43,7 @@ __all__ = [
     "THRUSTER_CHANNELS",
     "channel_unit",
     "measured_channels",
+    "noise_differences",
 ]
 
 MODES = ("free", "bench")
@@ -67,6 +69,21 @@ def measured_channels(mode: str, thrusters) -> list[str]:
     for k in thrusters:
         out += [f"{c}{k + 1}" for c in THRUSTER_CHANNELS]
     return out
+
+
+def noise_differences(log: Log, channel: str) -> int:
+    """How many third differences of consecutive, evenly spaced samples a channel has: what
+    estimating its noise from the data rests on (identification.fit.noise_from_data)."""
+    if channel not in log.channels:
+        return 0
+    t, _ = log.samples(channel)
+    if t.size < 4:
+        return 0
+    h = np.diff(t)
+    even = (np.abs(h[:-2] - h[1:-1]) <= 1e-6 * h[1:-1]) & (
+        np.abs(h[2:] - h[1:-1]) <= 1e-6 * h[1:-1]
+    )
+    return int(np.count_nonzero(even))
 
 
 class LogError(UserError):
@@ -174,10 +191,10 @@ def _parse_cell(text: str, path, line: int, column: str) -> float:
         value = float(s)
     except ValueError:
         raise LogError(path, line, column, f"cannot parse {s!r} as a number") from None
-    if math.isnan(value):
-        return math.nan  # written by some tools for a missing sample
-    if not math.isfinite(value):
-        raise LogError(path, line, column, f"non-finite value {s!r}")
+    if not math.isfinite(value):  # nan included: a missing sample is an empty cell
+        raise LogError(
+            path, line, column, f"non-finite value {s!r} (leave the cell empty for no sample)"
+        )
     return value
 
 

@@ -38,6 +38,9 @@ __all__ = [
     "BENCH_SENSORS",
     "SCENARIOS",
     "PERTURBATION",
+    "DRAG_PERTURBATION",
+    "THRUSTER_PERTURBATION",
+    "perturbation",
     "perturbed_vehicle",
     "make_free_log",
     "make_bench_log",
@@ -101,20 +104,42 @@ SCENARIOS = {
 }
 
 # The default "truth" of the synthetic study: drag, rotational drag, gamma and dbeta all moved
-# off the shipped AUViking values (thruster order port, starboard, vertical).
-PERTURBATION = {
+# off the shipped AUViking values. The thruster values go by thruster index (state order), the
+# k-th thruster taking entry k % 3, so that a vehicle with any number and names of thrusters
+# gets every one of them perturbed; AUViking's port, starboard and vertical get entries 0-2.
+DRAG_PERTURBATION = {
     "drag.cd[0]": 0.95, "drag.cd[1]": 1.25, "drag.cd[2]": 1.18,
     "drag.rotational[0]": 1.12, "drag.rotational[1]": 1.55, "drag.rotational[2]": 0.52,
-    "thrusters.port.gamma": 1.30, "thrusters.starboard.gamma": 0.80,
-    "thrusters.vertical.gamma": 1.15,
-    "thrusters.port.dbeta": 0.85, "thrusters.starboard.dbeta": 1.20,
-    "thrusters.vertical.dbeta": 0.92,
 }
+THRUSTER_PERTURBATION = {"gamma": (1.30, 0.80, 1.15), "dbeta": (0.85, 1.20, 0.92)}
+
+
+def perturbation(vehicle: Vehicle) -> dict[str, float]:
+    """The default perturbation of a vehicle: {scalar path: value} (drag by axis, the
+    thrusters' gamma and dbeta by index, see :data:`THRUSTER_PERTURBATION`)."""
+    out = dict(DRAG_PERTURBATION)
+    for key, values in THRUSTER_PERTURBATION.items():
+        for k, name in enumerate(vehicle.thruster_names):
+            out[f"thrusters.{name}.{key}"] = values[k % len(values)]
+    return out
+
+
+def _auviking_perturbation() -> dict[str, float]:
+    out = dict(DRAG_PERTURBATION)
+    for key, values in THRUSTER_PERTURBATION.items():
+        for k, name in enumerate(("port", "starboard", "vertical")):
+            out[f"thrusters.{name}.{key}"] = values[k]
+    return out
+
+
+# The default perturbation of AUViking by path (as before thrusters went by index).
+PERTURBATION = _auviking_perturbation()
 
 
 def perturbed_vehicle(vehicle: Vehicle, values: Mapping[str, float] | None = None) -> Vehicle:
-    """The vehicle with ``values`` (default :data:`PERTURBATION`) set; globs allowed."""
-    values = PERTURBATION if values is None else values
+    """The vehicle with ``values`` (default :func:`perturbation` of the vehicle) set; globs
+    allowed."""
+    values = perturbation(vehicle) if values is None else values
     flat = {}
     for pattern, v in values.items():
         for p in expand_paths(vehicle, pattern):

@@ -310,7 +310,9 @@ def test_interrupted_sweep_resumes_to_the_same_file(auviking, tmp_path):
     part = tmp_path / "part.csv"
     with pytest.raises(KeyboardInterrupt):
         sw.sweep(auviking, SURGE, var, out=part, block=BLOCK, progress=stop_after_first_chunk)
-    _, _, rows = sw.read_sweep(part)
+    # The rows so far are in the unfinished file beside it; --out appears only when complete.
+    assert not part.exists()
+    _, _, rows = sw.read_sweep(sw.unfinished_path(part))
     assert 0 < len(rows) < len(var) and len(rows) % BLOCK == 0
     res = sw.sweep(auviking, SURGE, var, out=part, block=BLOCK, resume=True)
     assert res.computed == len(var) - len(rows)

@@ -144,7 +144,9 @@ def test_killed_sweep_resumes_to_the_same_file(one_device_file, tmp_path, cache)
         timeout=TIMEOUT,
     )
     assert p.returncode == -signal.SIGKILL, p.stderr[-2000:]
-    rows = [ln for ln in out.read_text().splitlines() if ln[:1].isdigit()]
+    assert not out.exists()  # written whole at the end; the rows so far are beside it
+    unfinished = out.with_name(out.name + ".unfinished")
+    rows = [ln for ln in unfinished.read_text().splitlines() if ln[:1].isdigit()]
     assert len(rows) == 8  # the first block, appended whole before the kill
     out_text, _ = run_cli([*SWEEP, "--out", str(out), "--resume"], env_with(1, cache))
     assert out.read_bytes() == one_device_file.read_bytes()

@@ -51,6 +51,11 @@ def run(args: argparse.Namespace) -> int:
     if args.report and not args.report.endswith(".md"):
         raise UserError(f"--report {args.report!r}: expected a .md file (a .json twin is "
                         "written beside it)")
+    twin = str(Path(args.report).with_suffix(".json")) if args.report else None
+    common.check_outputs(
+        [("--out", args.out), ("--report", args.report), ("--report (its .json twin)", twin)],
+        inputs=[("the vehicle file", common.vehicle_input(args.vehicle))],
+    )
     vehicle = load_vehicle(args.vehicle)
     common.enable_compilation_cache()
     result = calibration.calibrate(vehicle, include=args.include, exclude=args.exclude,

@@ -164,13 +164,14 @@ def run(args: argparse.Namespace) -> int:
     from auvjax import __version__
     from auvjax.hull import HullError, estimate_vehicle
     from auvjax.io import atomic_write_text
-    from auvjax.vehicle import dump_vehicle, load_thrusters, parse_vehicle, set_values
+    from auvjax.vehicle import dump_vehicle, load_thrusters, parse_vehicle
 
     if args.cd is not None and len(args.cd) not in (1, 3):
         raise HullError(f"--cd: expected 1 or 3 numbers, got {len(args.cd)}")
     if args.inertia is not None and len(args.inertia) not in (3, 9):
         n = len(args.inertia)
         raise HullError(f"--inertia: expected 3 numbers (Ixx Iyy Izz) or 9, got {n}")
+    common.check_outputs([("--out", args.out)], inputs=[("the --thrusters file", args.thrusters)])
     thrusters = load_thrusters(args.thrusters) if args.thrusters else None
     try:
         est = estimate_vehicle(
@@ -194,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
     vehicle, comments = est.vehicle, dict(est.comments)
     if args.set:
         values = common.parse_assignments(vehicle, args.set)
-        vehicle = set_values(vehicle, values)
+        vehicle = common.apply_overrides(vehicle, values)
         for path, value in values.items():
             key = path.split("[", 1)[0]
             note = f"{path} = {value:g} set by --set"

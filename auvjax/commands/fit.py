@@ -14,9 +14,17 @@ import math
 import os
 import time
 
+import numpy as np
+
 from auvjax.commands import common
+from auvjax.errors import UserError
 
 HELP = "fit vehicle / thruster coefficients to tank and bench logs"
+
+# A channel's noise is estimated from third differences of its consecutive, evenly spaced
+# samples unless --noise gives it; fewer than this many and the estimate means nothing (a
+# 3-row log gave 3e-12), so the command refuses the channel instead.
+MIN_NOISE_DIFFERENCES = 8
 
 # XLA:CPU runs a while loop's body as separate kernels ("thunks"), each dispatched at a fixed
 # cost, unless its small-loop pass folds the whole loop into one kernel; the pass only takes
@@ -26,6 +34,12 @@ HELP = "fit vehicle / thruster coefficients to tank and bench logs"
 # XLA_FLAGS already sets it.
 _LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 _LOOP_BYTES = 1_000_000_000
+
+
+class FittedVehicleError(UserError):
+    """A fit whose result the vehicle-file rules refuse: a failed run (exit status 1)."""
+
+    exit_code = 1
 
 
 def compile_loops_as_kernels() -> None:
@@ -220,6 +234,7 @@ def register(sub) -> None:
     p.add_argument(
         "--plot", help="overview figure; one figure per log is written beside it (NAME-<log>.png)"
     )
+    common.add_yes_argument(p)
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -258,8 +273,11 @@ def run(args: argparse.Namespace) -> int:
     vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
     truth = load_vehicle(args.truth) if args.truth else None
     logs = [read_log(path, vehicle) for path in args.logs]
-    expand_state_names(free_initial, vehicle.n_thrusters)
-    ParameterSpace(vehicle, args.free, tie=args.tie, bounds=bounds, transforms=transforms)
+    check_output_paths(args, logs)
+    elements = expand_state_names(free_initial, vehicle.n_thrusters)
+    space = ParameterSpace(vehicle, args.free, tie=args.tie, bounds=bounds, transforms=transforms)
+    check_start(vehicle, space, start)
+    check_data(args, logs, space, elements, noise, vehicle.n_thrusters)
     settings = Settings(
         dt=args.dt,
         interpolation=args.interpolation,
@@ -295,6 +313,16 @@ def run(args: argparse.Namespace) -> int:
 
     from identification.report import format_summary, save_fitted_vehicle, write_report
 
+    if args.out:  # never write a vehicle file that loading it would refuse
+        from auvjax.vehicle import VehicleError, check_vehicle
+
+        try:
+            check_vehicle(result.vehicle, "fitted vehicle")
+        except VehicleError as exc:
+            raise FittedVehicleError(
+                f"{exc}; the fit ended outside the vehicle-file rules, so nothing is written "
+                "(bound the value with --bound, or check the data)"
+            ) from None
     written = []
     if args.out:
         save_fitted_vehicle(result, args.out)
@@ -319,3 +347,100 @@ def run(args: argparse.Namespace) -> int:
         for w in written:
             print(f"wrote {w}")
     return 0 if result.converged else 1
+
+
+def check_output_paths(args: argparse.Namespace, logs) -> None:
+    """--out, --report, --plot and the per-log figures beside it: writable, distinct, and
+    none of them an input (the vehicle, a log, --truth)."""
+    outputs = [("--out", args.out), ("--report", args.report), ("--plot", args.plot, "plot")]
+    if args.plot:
+        from identification.plots import log_figure_path
+
+        outputs += [("--plot", str(log_figure_path(args.plot, log.name)), "plot") for log in logs]
+    common.check_outputs(
+        outputs,
+        inputs=[
+            ("the vehicle file", common.vehicle_input(args.vehicle)),
+            ("the --truth vehicle", common.vehicle_input(args.truth)),
+            *(("a log", path) for path in args.logs),
+        ],
+    )
+
+
+def check_start(vehicle, space, start) -> None:
+    """--start values: free parameters, inside their transform's domain and bounds, and
+    within the vehicle-file rules (drag.cd >= 0, ...)."""
+    from auvjax.errors import UserError
+    from auvjax.vehicle import VehicleError, check_values
+
+    params = {p.name: p for p in space.params}
+    for name, value in start.items():
+        where = f"--start {name}={value:g}"
+        if name not in params:
+            raise UserError(f"{where}: not a free parameter ({', '.join(params)})")
+        p = params[name]
+        try:
+            check_values(vehicle, {path: value for path in p.paths})
+        except VehicleError as exc:
+            raise UserError(f"{where}: {exc}") from None
+        lo, hi = p.lower, p.upper
+        domain = None
+        if p.transform in ("log", "softplus") and lo is not None and not value > lo:
+            domain = f"above {lo:g}"
+        elif p.transform == "upper" and hi is not None and not value < hi:
+            domain = f"below {hi:g}"
+        elif p.transform == "bounded" and not lo < value < hi:
+            domain = f"strictly inside ({lo:g}, {hi:g})"
+        if domain:
+            raise UserError(f"{where}: must be {domain} (the {p.transform} transform of {name})")
+
+
+def check_data(args: argparse.Namespace, logs, space, elements, noise, n_thrusters) -> None:
+    """Refuse logs too short to fit: fewer samples than free values, or a channel whose noise
+    must be estimated (no --noise) with too few evenly spaced samples to estimate it; and a
+    fit too big for this machine's memory."""
+    from auvjax.errors import UserError
+    from identification.logs import noise_differences
+
+    n_samples = sum(int(np.count_nonzero(~np.isnan(y))) for log in logs
+                    for y in log.channels.values())
+    n_initial = 0
+    for log in logs:
+        if log.mode == "free":
+            n_initial += len(elements)
+        else:
+            own = {f"{c}{k + 1}" for k in log.thrusters for c in ("Ua", "Omega")}
+            n_initial += len([e for e in elements if e in own])
+    n_free = space.n + n_initial
+    if n_samples <= n_free:
+        raise UserError(
+            f"{', '.join(args.logs)}: {n_samples} measured samples for {n_free} free values "
+            f"({space.n} coefficients + {n_initial} initial-state entries): too few to fit; "
+            "give longer logs, fewer --free values or --free-initial none"
+        )
+    channels = dict.fromkeys(c for log in logs for c in log.channels)
+    for key, value in noise.items():  # a given noise must be usable
+        if not value > 0:
+            raise UserError(f"--noise {key}={value:g}: must be > 0")
+        if not any(c == key or (c.startswith(key) and c[len(key):].isdigit()) for c in channels):
+            raise UserError(f"--noise {key}: no such channel in the logs ({', '.join(channels)})")
+    given = list(noise)
+    for c in channels:
+        if any(c == k or (c.startswith(k) and c[len(k):].isdigit()) for k in given):
+            continue
+        n_diff = sum(noise_differences(log, c) for log in logs)
+        if n_diff < MIN_NOISE_DIFFERENCES:
+            where = [log.path for log in logs if c in log.channels]
+            n_c = sum(int(np.count_nonzero(~np.isnan(log.channels[c])))
+                      for log in logs if c in log.channels)
+            raise UserError(
+                f"{', '.join(where)}: column {c!r}: {n_c} samples give {n_diff} third "
+                f"differences of evenly spaced samples, too few to estimate its noise (at least "
+                f"{MIN_NOISE_DIFFERENCES}); give --noise {c}=STD or a longer log"
+            )
+    # Memory: the states of every RK4 step with one tangent per free value, the Jacobian.
+    steps = sum(math.ceil(log.duration / args.dt) for log in logs)
+    n_state = 12 + 2 * n_thrusters
+    nbytes = 8.0 * (steps * n_state * (1 + n_free) + 3 * n_samples * n_free)
+    common.check_cost(f"the logs ({steps:,} RK4 steps at --dt {args.dt:g}, {n_free} free "
+                      "values)", 0.0, nbytes, args.yes)

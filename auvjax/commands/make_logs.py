@@ -2,7 +2,8 @@
 vehicle.
 
 Simulates the truth vehicle (VEHICLE, default auviking, moved off its file values by the
-default perturbation of :data:`identification.synthetic.PERTURBATION` unless ``--unperturbed``;
+default perturbation of :func:`identification.synthetic.perturbation` (drag, and every
+thruster's gamma and dbeta by thruster index) unless ``--unperturbed``;
 ``--set`` adds or overrides values) through the chosen manoeuvres and bench tests, then samples
 each channel at its sensor's rate with its noise and a few gaps, and writes one log CSV per
 run plus ``truth.toml`` (the vehicle that made them) into the output folder.
@@ -33,17 +34,19 @@ def register(sub) -> None:
     common.add_set_argument(p)
     p.add_argument("--seed", type=int, default=0, help="noise and gap seed (default 0)")
     p.add_argument("--noise-scale", type=float, default=1.0,
-                   help="multiply every sensor's noise (0: noise-free)")
+                   help="multiply every sensor's noise: a number >= 0 (0: noise-free)")
     p.add_argument("--gaps", type=int, default=2, help="dropouts per channel (default 2)")
     p.add_argument("--dt", type=float, default=1e-3,
                    help="RK4 step of the truth runs (default 0.001)")
     p.add_argument("--bench-duration", type=float, default=20.0, help="bench log length [s]")
+    common.add_yes_argument(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from auvjax.errors import UserError
+    from auvjax.integrate import time_grid
     from auvjax.io import write_log
     from auvjax.vehicle import load_vehicle, save_vehicle
     from identification import synthetic
@@ -52,16 +55,19 @@ def run(args: argparse.Namespace) -> int:
     for s in names:
         if s not in synthetic.SCENARIOS:
             raise UserError(f"--scenarios: unknown {s!r} (known: {', '.join(synthetic.SCENARIOS)})")
-    for name, v in (("noise-scale", args.noise_scale), ("dt", args.dt),
-                    ("bench-duration", args.bench_duration)):
-        if not math.isfinite(v) or v < 0 or (v == 0 and name != "noise-scale"):
+    if not (math.isfinite(args.noise_scale) and args.noise_scale >= 0):
+        raise UserError(f"--noise-scale: must be a number >= 0 (0: noise-free), "
+                        f"got {args.noise_scale!r}")
+    for name, v in (("dt", args.dt), ("bench-duration", args.bench_duration)):
+        if not (math.isfinite(v) and v > 0):
             raise UserError(f"--{name}: must be a positive number, got {v!r}")
     if args.gaps < 0:
         raise UserError("--gaps must be >= 0")
     base = load_vehicle(args.vehicle)
-    truth = base if args.unperturbed else synthetic.perturbed_vehicle(base)
+    perturbed = {} if args.unperturbed else synthetic.perturbation(base)
     if args.set:
-        truth = synthetic.perturbed_vehicle(truth, common.parse_assignments(truth, args.set))
+        perturbed.update(common.parse_assignments(base, args.set))
+    truth = common.apply_overrides(base, perturbed, "--set" if args.set else "perturbation")
     bench = []
     for item in args.bench:
         if item in truth.thruster_names:
@@ -72,25 +78,45 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--bench {item!r}: not a thruster of {truth.name} "
                             f"({', '.join(truth.thruster_names)} or 1..{truth.n_thrusters})")
     out = Path(args.out_dir)
+    common.check_output_folder("--out-dir", args.out_dir)
+    files = [out / "truth.toml", *(out / f"{n}.csv" for n in names)]
+    files += [out / f"bench-{truth.thrusters[k].name}.csv" for k in bench]
+    common.check_outputs([("--out-dir", f) for f in files],
+                         inputs=[("the vehicle file", common.vehicle_input(args.vehicle))])
+    runs = [(f"--scenarios {n}", synthetic.SCENARIOS[n].duration) for n in names]
+    runs += [(f"--bench-duration {args.bench_duration:g}", args.bench_duration)] * len(bench)
+    for what, duration in runs:
+        try:  # the logs are sampled at 100 Hz
+            k, n_out = time_grid(duration, args.dt, 0.01)
+        except UserError as exc:
+            raise UserError(f"{what} at --dt {args.dt:g}: {exc}") from None
+        seconds, nbytes = common.run_cost(k * n_out, n_out, truth.n_thrusters)
+        common.check_cost(f"{what} at --dt {args.dt:g}: {k * n_out:,} RK4 steps",
+                          seconds, nbytes, args.yes)
     say = (lambda s: None) if args.quiet else print
-    changed = {p: v for p, v in synthetic.truth_table(truth, synthetic.PERTURBATION).items()}
-    save_vehicle(truth, out / "truth.toml",
-                 header="truth of a synthetic identification study (auvjax make-logs)")
-    say(f"truth: {args.vehicle} with " + ", ".join(f"{k}={v:g}" for k, v in changed.items()))
+    changed = synthetic.truth_table(truth, list(perturbed))
+    say(f"truth: {args.vehicle}" + (" with " if changed else " as it is") + ", ".join(
+        f"{k}={v:g}" for k, v in changed.items()))
+    # Every run first, then the files: a run that fails leaves no set of logs half made.
+    logs = []
     for i, name in enumerate(names):
         cols, meta, order = synthetic.make_free_log(
             truth, name, seed=args.seed + i, dt=args.dt, gaps=args.gaps,
             noise_scale=args.noise_scale,
         )
-        write_log(out / f"{name}.csv", cols, meta, order)
-        say(f"wrote {out / f'{name}.csv'} ({synthetic.SCENARIOS[name].duration:g} s)")
+        logs.append((out / f"{name}.csv", (cols, meta, order),
+                     f"{synthetic.SCENARIOS[name].duration:g} s"))
     for j, k in enumerate(bench):
         cols, meta, order = synthetic.make_bench_log(
             truth, k, seed=args.seed + 100 + j, duration=args.bench_duration, dt=args.dt,
             gaps=args.gaps, noise_scale=args.noise_scale,
         )
-        path = out / f"bench-{truth.thrusters[k].name}.csv"
-        write_log(path, cols, meta, order)
-        say(f"wrote {path} ({args.bench_duration:g} s; quadrants {meta['quadrants']})")
+        logs.append((out / f"bench-{truth.thrusters[k].name}.csv", (cols, meta, order),
+                     f"{args.bench_duration:g} s; quadrants {meta['quadrants']}"))
+    for path, log, note in logs:
+        write_log(path, *log)
+        say(f"wrote {path} ({note})")
+    save_vehicle(truth, out / "truth.toml",
+                 header="truth of a synthetic identification study (auvjax make-logs)")
     say(f"wrote {out / 'truth.toml'}")
     return 0

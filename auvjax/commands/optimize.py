@@ -10,6 +10,7 @@ best point beside the optimiser's, the check that the optimiser found the better
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 from auvjax.commands import common
@@ -76,6 +77,7 @@ def register(sub) -> None:
     )
     common.add_time_arguments(p)
     common.add_set_argument(p)
+    common.add_yes_argument(p)
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -88,12 +90,17 @@ def run(args: argparse.Namespace) -> int:
     import jax.numpy as jnp
 
     from auvjax import design as ds
-    from auvjax.scenarios import get_scenario
 
     t_start = time.perf_counter()
     vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set).astype(jnp.float64)
-    scenario = get_scenario(args.scenario, vehicle).with_times(
-        args.duration, args.dt, args.output_dt
+    scenario = common.scenario_with_overrides(args, vehicle)
+    common.check_outputs(
+        [("--out", args.out), ("--plot", args.plot, "plot")],
+        inputs=[
+            ("the vehicle file", common.vehicle_input(args.vehicle)),
+            ("the scenario file", common.scenario_input(args.scenario)),
+            *(("an --objective-fn file", f.rpartition(":")[0]) for f in args.objective_fn),
+        ],
     )
     variables = ds.parse_design(vehicle, args.design)
     if not args.objective and not args.objective_fn:
@@ -118,6 +125,14 @@ def run(args: argparse.Namespace) -> int:
                 f"--grid {args.grid!r}: need counts >= 2, one or one per design variable "
                 f"({len(variables)})"
             )
+    # One objective and gradient (one tangent per variable) per BFGS evaluation, ~3 per
+    # iteration; the grid is a sweep of its points.
+    common.check_run(args, scenario, vehicle, tangents=len(variables), repeats=3 * args.maxiter)
+    if counts:
+        from auvjax.commands.sweep import check_sweep_size
+
+        n_grid = math.prod(counts)
+        check_sweep_size(args, scenario, vehicle, n_grid, len(variables), f"--grid {args.grid}")
     common.enable_compilation_cache()
 
     res = ds.optimize(

@@ -42,8 +42,7 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     say = (lambda s: None) if args.quiet else print
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {args.out!r}: exists and is not a folder")
+    common.check_output_folder("--out", args.out)
     if not 30 <= args.dpi <= 300:
         raise UserError(f"--dpi must be between 30 and 300, got {args.dpi}")
     v_ref = load_vehicle(args.reference)

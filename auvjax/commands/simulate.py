@@ -25,6 +25,7 @@ def register(sub) -> None:
     common.add_time_arguments(p)
     common.add_set_argument(p)
     p.add_argument("--float32", action="store_true", help="integrate in float32 (default float64)")
+    common.add_yes_argument(p)
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -35,13 +36,18 @@ def run(args: argparse.Namespace) -> int:
     from auvjax import postprocess
     from auvjax.integrate import simulate
     from auvjax.io import write_log
-    from auvjax.scenarios import get_scenario
 
     t_start = time.perf_counter()
     vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
-    scenario = get_scenario(args.scenario, vehicle).with_times(
-        args.duration, args.dt, args.output_dt
+    scenario = common.scenario_with_overrides(args, vehicle)
+    common.check_outputs(
+        [("--out", args.out), ("--plot", args.plot, "plot")],
+        inputs=[
+            ("the vehicle file", common.vehicle_input(args.vehicle)),
+            ("the scenario file", common.scenario_input(args.scenario)),
+        ],
     )
+    common.check_run(args, scenario, vehicle)
     dtype = jnp.float32 if args.float32 else jnp.float64
     vehicle = vehicle.astype(dtype)
     common.enable_compilation_cache()
@@ -55,6 +61,14 @@ def run(args: argparse.Namespace) -> int:
     out = postprocess.outputs(vehicle, traj)
 
     n = vehicle.n_thrusters
+    s = postprocess.summary(out, n)
+    for k, name in enumerate(vehicle.thruster_names, start=1):
+        peak = s[f"peak_current{k}"]
+        if peak > common.CURRENT_WARNING_A:
+            common.warn(
+                f"thruster {name}: peak motor current {peak:.4g} A (more than "
+                f"{common.CURRENT_WARNING_A:g} A): check the voltages and motor constants"
+            )
     if args.out:
         meta = {
             "vehicle": vehicle.name,
@@ -74,7 +88,6 @@ def run(args: argparse.Namespace) -> int:
             title += "  [" + ", ".join(args.set) + "]"
         plot_run(out, args.plot, vehicle.thruster_names, title)
     if not args.quiet:
-        s = postprocess.summary(out, n)
         print(f"{vehicle.name}, scenario {scenario.name}: {scenario.duration:g} s at dt = "
               f"{scenario.dt:g} s ({round(scenario.duration / scenario.dt)} RK4 steps)")
         print(common.format_summary(s, vehicle.thruster_names))

@@ -42,12 +42,17 @@ def register(sub) -> None:
         metavar="TABLE.csv",
         help="explicit variants: a CSV whose header names the fields, one row each",
     )
-    p.add_argument("--out", required=True, help="sweep CSV to write (rows appended per chunk)")
+    p.add_argument(
+        "--out",
+        required=True,
+        help="sweep CSV to write (whole at the end; rows are appended per chunk to "
+        "OUT.unfinished until then)",
+    )
     p.add_argument("--plot", help="figure of each metric over the varied field(s) (PNG/SVG/PDF)")
     p.add_argument(
         "--resume",
         action="store_true",
-        help="keep the variants already in --out and run only the rest",
+        help="keep the variants already in --out (and OUT.unfinished) and run only the rest",
     )
     p.add_argument(
         "--metric",
@@ -80,6 +85,7 @@ def register(sub) -> None:
     common.add_time_arguments(p)
     common.add_set_argument(p)
     p.add_argument("--float32", action="store_true", help="integrate in float32 (default float64)")
+    common.add_yes_argument(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=run)
 
@@ -155,9 +161,9 @@ def run(args: argparse.Namespace) -> int:
 
     import jax
     import jax.numpy as jnp
+    import numpy as np
 
     from auvjax import sweep as sw
-    from auvjax.scenarios import get_scenario
 
     t_start = time.perf_counter()
     if bool(args.vary) == bool(args.variants):
@@ -165,20 +171,34 @@ def run(args: argparse.Namespace) -> int:
             "give --vary FIELD=START:STOP:COUNT (repeatable) or --variants "
             "TABLE.csv, not both and not neither"
         )
+    if args.chunk is not None and args.chunk < 1:
+        raise sw.SweepError(f"--chunk must be >= 1, got {args.chunk}")
     vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
-    scenario = get_scenario(args.scenario, vehicle).with_times(
-        args.duration, args.dt, args.output_dt
+    scenario = common.scenario_with_overrides(args, vehicle)
+    metric_files = [m.split("=", 1)[-1].rpartition(":")[0] for m in args.metric]
+    common.check_outputs(
+        [("--out", args.out), ("--plot", args.plot, "plot")],
+        inputs=[
+            ("the vehicle file", common.vehicle_input(args.vehicle)),
+            ("the scenario file", common.scenario_input(args.scenario)),
+            ("the --variants table", args.variants),
+            *(("a --metric file", f) for f in metric_files),
+        ],
     )
+    if args.vary:  # the size before any array of variants is built
+        n = sw.count_vary(args.vary)
+        check_sweep_size(args, scenario, vehicle, n, len(args.vary), "--vary")
     variants = (
         sw.parse_vary(vehicle, args.vary) if args.vary else sw.read_table(vehicle, args.variants)
     )
+    if args.variants:
+        what = f"--variants {args.variants}"
+        check_sweep_size(args, scenario, vehicle, len(variants), len(variants.columns), what)
     if args.plot:
         from auvjax.sweep_plots import check_plottable
 
         check_plottable(variants, "--plot")
     metrics = user_metrics(args.metric)
-    if args.chunk is not None and args.chunk < 1:
-        raise sw.SweepError(f"--chunk must be >= 1, got {args.chunk}")
     vehicle = vehicle.astype(jnp.float32 if args.float32 else jnp.float64)
     common.enable_compilation_cache()
 
@@ -202,12 +222,39 @@ def run(args: argparse.Namespace) -> int:
             f"{len(variants)} variants"
         )
         plot_sweep(res, args.plot, title)
+    if main_process and "peak_current" in res.names:
+        peak = res.column("peak_current")
+        high = np.flatnonzero(peak > common.CURRENT_WARNING_A)
+        if high.size:
+            common.warn(
+                f"{high.size} of {len(peak)} variants draw a peak motor current above "
+                f"{common.CURRENT_WARNING_A:g} A (variant {high[0]}: {peak[high[0]]:.4g} A): "
+                "check the voltages and motor constants"
+            )
     if not args.quiet and main_process:
         print(summary_text(res, scenario, time.perf_counter() - t_start))
         for what in ("out", "plot"):
             if getattr(args, what):
                 print(f"wrote {getattr(args, what)}")
     return 0
+
+
+def check_sweep_size(args, scenario, vehicle, n_variants: int, n_columns: int, what: str) -> None:
+    """Refuse (or, with --yes, allow) a sweep too big for this machine's memory or time
+    (shared with ``auvjax optimize --grid``); ``what`` names the option that sets its size."""
+    import jax
+
+    k, n_out = scenario.check_times(common.scenario_source(args))
+    devices = jax.local_devices()[: args.devices or None]
+    seconds, nbytes = common.sweep_cost(
+        k * n_out, n_out, vehicle.n_thrusters, n_variants, n_columns, 2 * n_columns,
+        getattr(args, "chunk", None), len(devices), devices[0].platform,
+    )
+    common.check_cost(
+        f"{what}: {n_variants:,} variants x {k * n_out:,} RK4 steps ({scenario.duration:g} s "
+        f"of {common.scenario_source(args)} at dt = {scenario.dt:g} s) on {len(devices)} "
+        "device(s)", seconds, nbytes, args.yes,
+    )
 
 
 def summary_text(res, scenario, total_s: float) -> str:
@@ -221,7 +268,8 @@ def summary_text(res, scenario, total_s: float) -> str:
         f"each): {n - failed.size} ok, {failed.size} failed"
     ]
     for i in failed[:5]:
-        lines.append(f"  variant {i} failed at t = {res.fail_time[i]:.6g} s: {res.reason(i)}")
+        when = f" at t = {res.fail_time[i]:.6g} s" if np.isfinite(res.fail_time[i]) else ""
+        lines.append(f"  variant {i} failed{when}: {res.reason(i)}")
     if res.computed:
         vs = res.computed * res.steps
         lines.append(

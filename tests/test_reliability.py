@@ -1,0 +1,595 @@
+"""Issue 16: what auvjax refuses before computing, and what it promises about files.
+
+Each test names the item of the issue it covers. Everything refused is refused before any
+compute (the compute functions are replaced by ones that fail the test); the few real runs are
+tiny (0.05 s) and share one compiled sweep program.
+"""
+
+import hashlib
+import math
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import identification
+from auvjax import BUILTIN_SCENARIOS, set_values
+from auvjax import sweep as sw
+from auvjax.cli import main
+from auvjax.errors import UserError
+from auvjax.io import OutputError, atomic_write_text
+from auvjax.vehicle import VehicleError, check_vehicle, dump_vehicle, load_vehicle
+
+SHORT = ["--duration", "0.05"]
+
+
+def one_line_error(capsys, *words) -> str:
+    err = capsys.readouterr().err.strip()
+    lines = [ln for ln in err.splitlines() if "warning:" not in ln]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err, err
+    for w in words:
+        assert w in lines[0], (w, err)
+    return lines[0]
+
+
+def digest(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@pytest.fixture
+def no_compute(monkeypatch):
+    """Every command's compute replaced by a failure: a refusal must come first."""
+    import auvjax.calibration
+    import auvjax.design
+    import auvjax.integrate
+    import auvjax.reproduction
+    import identification.synthetic
+
+    def fail(*a, **k):
+        raise AssertionError("compute started")
+
+    monkeypatch.setattr(auvjax.integrate, "simulate", fail)
+    monkeypatch.setattr(sw, "sweep", fail)
+    monkeypatch.setattr(identification, "fit", fail)
+    monkeypatch.setattr(auvjax.design, "optimize", fail)
+    monkeypatch.setattr(identification.synthetic, "make_free_log", fail)
+    monkeypatch.setattr(identification.synthetic, "make_bench_log", fail)
+    monkeypatch.setattr(auvjax.calibration, "calibrate", fail)
+    monkeypatch.setattr(auvjax.reproduction, "reproduce", fail)
+    monkeypatch.setenv("AUVJAX_CACHE_DIR", "")
+
+
+def write_free_log(path, rows=200, channels=("z", "theta"), seed=0):
+    """A free-mode log of the AUViking (3 thrusters) at 100 Hz with noisy channels."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(rows) * 0.01
+    cols = {"t": t, "V1": 0 * t, "V2": 0 * t, "V3": np.minimum(t, 1.0) * 12}
+    for c in channels:
+        cols[c] = 0.01 * t + 0.001 * rng.standard_normal(rows)
+    lines = ["# mode: free", ",".join(cols)]
+    lines += [",".join(f"{cols[c][i]:.9g}" for c in cols) for i in range(rows)]
+    Path(path).write_text("\n".join(lines) + "\n")
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# 1. --set goes through the vehicle-file checks, in every command
+
+BAD_SETS = [
+    ("body.mass=-32", "body.mass: must be > 0"),
+    ("body.inertia[0][1]=0.9", "not positive definite"),
+    ("thrusters.port.direction[0]=0", "zero-length thruster direction"),
+    ("thrusters.*.radius=-1", "thrusters.port.radius: must be > 0"),
+    ("drag.cd[1]=-0.5", "drag.cd[1]: must be >= 0"),
+]
+
+
+@pytest.mark.parametrize("command", ["simulate", "sweep", "fit", "make-logs", "optimize"])
+@pytest.mark.parametrize("item, words", BAD_SETS)
+def test_set_is_checked_like_a_vehicle_file(command, item, words, tmp_path, capsys, no_compute):
+    log = write_free_log(tmp_path / "log.csv")
+    argv = {
+        "simulate": ["simulate", *SHORT, "--out", str(tmp_path / "a.csv")],
+        "sweep": ["sweep", *SHORT, "--vary", "drag.cd[0]=1:2:2", "--out", str(tmp_path / "s.csv")],
+        "fit": ["fit", "auviking", str(log), "--free", "drag.cd[0]"],
+        "make-logs": ["make-logs", "--out-dir", str(tmp_path / "logs")],
+        "optimize": ["optimize", *SHORT, "--design", "drag.cd[0]=0.5:2", "--objective", "pitch"],
+    }[command]
+    assert main([*argv, "--set", item]) == 2
+    one_line_error(capsys, "--set", words)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["log.csv"]
+
+
+def test_check_vehicle_is_the_file_rules(auviking):
+    check_vehicle(auviking)
+    for path, value, words in [
+        ("drag.cd[0]", -0.1, "drag.cd: must be >= 0"),
+        ("body.mass", math.nan, "body.mass: non-finite"),
+        ("thrusters.vertical.K1", 0.0, "thrusters.vertical.K1: must be > 0"),
+        ("body.inertia[1][2]", 2.0, "body.inertia: must be positive definite"),
+    ]:
+        with pytest.raises(VehicleError, match="fitted vehicle: " + words.replace(".", r"\.")):
+            check_vehicle(set_values(auviking, {path: value}), "fitted vehicle")
+
+
+def test_save_vehicle_never_writes_a_vehicle_load_would_refuse(auviking, tmp_path):
+    from auvjax.vehicle import save_vehicle
+
+    path = tmp_path / "v.toml"
+    with pytest.raises(VehicleError, match=r"v\.toml \(not written\): drag\.rotational"):
+        save_vehicle(set_values(auviking, {"drag.rotational[1]": -1.0}), path)
+    assert not path.exists() and not list(tmp_path.iterdir())
+    save_vehicle(auviking, path)
+    assert load_vehicle(path).body.mass == auviking.body.mass
+
+
+# --------------------------------------------------------------------------------------------
+# 2. An output never overwrites an input, and two outputs never name one file
+
+
+def test_outputs_equal_to_inputs_are_refused(tmp_path, capsys, no_compute, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("in.toml").write_text(dump_vehicle(load_vehicle("auviking")))
+    Path("tab.csv").write_text("body.mass\n31\n32\n")
+    write_free_log("log.csv")
+    Path("sc.toml").write_text("duration = 0.05\n[voltages]\nV1 = [[0, 12]]\n")
+    Path("truth.toml").write_text(Path("in.toml").read_text())
+    before = {p: digest(p) for p in ("in.toml", "tab.csv", "log.csv", "sc.toml", "truth.toml")}
+    cases = [
+        (["simulate", "in.toml", "--out", "in.toml"], "--out in.toml", "the vehicle file"),
+        (["simulate", "--scenario", "sc.toml", "--plot", "sc.toml"], "--plot", "figure"),
+        (["simulate", "--scenario", "sc.toml", "--out", "./sc.toml"], "--out", "scenario file"),
+        (["sweep", "--variants", "tab.csv", "--out", "tab.csv"], "--out tab.csv", "--variants"),
+        (["fit", "auviking", "log.csv", "--free", "drag.cd", "--report", "log.csv"],
+         "--report log.csv", "a log"),
+        (["fit", "in.toml", "log.csv", "--free", "drag.cd", "--out", "in.toml"], "--out",
+         "vehicle"),
+        (["fit", "auviking", "log.csv", "--free", "drag.cd", "--truth", "in.toml",
+          "--report", "in.toml"], "--report", "--truth"),
+        (["make-logs", "truth.toml", "--out-dir", ".", "--scenarios", ""], "truth.toml",
+         "the vehicle file"),
+        (["estimate", "--box", "0.5", "0.4", "0.1", "--mass", "20", "--thrusters", "in.toml",
+          "--out", "in.toml"], "--out in.toml", "--thrusters"),
+    ]
+    for argv, *words in cases:
+        assert main(argv) == 2, argv
+        one_line_error(capsys, *words)
+    assert {p: digest(p) for p in before} == before
+    assert sorted(os.listdir(".")) == sorted(before)  # nothing else written, no temp files
+
+
+def test_two_outputs_naming_one_file_are_refused(tmp_path, capsys, no_compute):
+    log = write_free_log(tmp_path / "log.csv")
+    x = str(tmp_path / "x.png")
+    assert main(["simulate", *SHORT, "--out", x, "--plot", x]) == 2
+    one_line_error(capsys, "--plot", "--out writes the same file")
+    f = str(tmp_path / "f.toml")
+    assert main(["fit", "auviking", str(log), "--free", "drag.cd", "--out", f,
+                 "--report", f]) == 2
+    one_line_error(capsys, "--report", "--out writes the same file")
+    # the per-log figures of --plot are outputs too
+    assert main(["fit", "auviking", str(log), "--free", "drag.cd", "--plot",
+                 str(tmp_path / "fit.png"), "--report", str(tmp_path / "fit-log.png")]) == 2
+    one_line_error(capsys, "fit-log.png", "writes the same file")
+
+
+# --------------------------------------------------------------------------------------------
+# 3. A new sweep leaves the old file as it is until the new one replaces it; --resume
+
+
+MASS = "body.mass"
+TINY = BUILTIN_SCENARIOS["surge"].with_times(0.05)
+
+
+def test_killed_new_sweep_keeps_the_old_file_and_resumes(auviking, tmp_path):
+    """One compiled program (16 variants, blocks of 8, 1 device) for every sweep here."""
+    old = sw.parse_vary(auviking, [f"{MASS}=30:34:16"])
+    new = sw.parse_vary(auviking, [f"{MASS}=30:33:16"])
+    out = tmp_path / "s.csv"
+    sw.sweep(auviking, TINY, old, out=out, block=8, devices=1)
+    old_bytes = out.read_bytes()
+    ref = tmp_path / "ref.csv"
+    sw.sweep(auviking, TINY, new, out=ref, block=8, devices=1)
+
+    def kill_after_first_chunk(done, total, chunk, n_chunks):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        sw.sweep(auviking, TINY, new, out=out, block=8, devices=1,
+                 progress=kill_after_first_chunk)
+    assert out.read_bytes() == old_bytes  # the earlier complete file is intact
+    unfinished = sw.unfinished_path(out)
+    _, _, rows = sw.read_sweep(unfinished)
+    assert len(rows) == 8
+    res = sw.sweep(auviking, TINY, new, out=out, block=8, devices=1, resume=True)
+    assert res.computed == 8
+    assert out.read_bytes() == ref.read_bytes() and not unfinished.exists()
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+    # 9: --resume with another --chunk keeps the rows (here every one: nothing to compute)
+    res = sw.sweep(auviking, TINY, new, out=out, block=4, devices=1, resume=True)
+    assert res.computed == 0
+    _, _, a = sw.read_sweep(out)
+    _, _, b = sw.read_sweep(ref)
+    assert a == b
+
+
+def test_cli_resume_with_another_chunk_is_the_same_sweep(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("AUVJAX_CACHE_DIR", "")
+    out = tmp_path / "s.csv"
+    args = ["sweep", *SHORT, "--vary", f"{MASS}=30:34:16", "--devices", "1", "--out", str(out)]
+    assert main([*args, "--chunk", "8", "--quiet"]) == 0
+    assert main([*args, "--chunk", "4", "--resume"]) == 0
+    assert "nothing left to compute" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------------------------
+# 4. A fit refuses data too short to fit, and never writes a vehicle the checks refuse
+
+
+def test_fit_refuses_a_three_row_log(tmp_path, capsys, no_compute):
+    log = tmp_path / "short.csv"
+    log.write_text("# mode: free\nt,V1,V2,V3,z,u\n0,0,0,0,0,0\n0.01,0,0,1,0.001,0.01\n"
+                   "0.02,0,0,2,0.003,0.02\n")
+    assert main(["fit", "auviking", str(log), "--free", "drag.cd", "--out",
+                 str(tmp_path / "f.toml")]) == 2
+    one_line_error(capsys, str(log), "6 measured samples for 15 free values")
+    assert main(["fit", "auviking", str(log), "--free", "drag.cd[2]", "--free-initial",
+                 "none"]) == 2
+    one_line_error(capsys, str(log), "column 'z'", "too few to estimate its noise", "--noise")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["short.csv"]
+
+
+def test_fit_noise_given_lets_a_short_channel_through(tmp_path, capsys, monkeypatch):
+    log = write_free_log(tmp_path / "log.csv", rows=10, channels=("z",))
+
+    def reached(*a, **k):
+        raise UserError("reached the fit")
+
+    monkeypatch.setattr(identification, "fit", reached)
+    argv = ["fit", "auviking", str(log), "--free", "drag.cd[2]", "--free-initial", "none"]
+    assert main(argv) == 2
+    one_line_error(capsys, "column 'z'", "10 samples give 7 third differences")
+    assert main([*argv, "--noise", "z=0.001"]) == 2
+    one_line_error(capsys, "reached the fit")
+
+
+def test_fit_never_writes_a_vehicle_the_checks_refuse(tmp_path, capsys, monkeypatch, auviking):
+    import identification.report
+
+    log = write_free_log(tmp_path / "log.csv")
+
+    class Result:
+        vehicle = set_values(auviking, {"drag.cd[2]": -0.25})
+        converged = True
+
+    monkeypatch.setattr(identification, "fit", lambda *a, **k: Result())
+    monkeypatch.setattr(identification.report, "save_fitted_vehicle",
+                        lambda *a, **k: pytest.fail("wrote the fitted vehicle"))
+    out, rep = tmp_path / "f.toml", tmp_path / "f.json"
+    status = main(["fit", "auviking", str(log), "--free", "drag.cd", "--out", str(out),
+                   "--report", str(rep)])
+    assert status == 1
+    one_line_error(capsys, "fitted vehicle: drag.cd: must be >= 0", "nothing is written")
+    assert not out.exists() and not rep.exists()
+
+
+# --------------------------------------------------------------------------------------------
+# 5. Output paths and sizes checked before the compute, one line instead of a traceback
+
+
+UNWRITABLE = "/proc/auvjax-test/out"  # no one (not even root) can create files under /proc
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", *SHORT, "--out", UNWRITABLE + ".csv"],
+        ["simulate", *SHORT, "--plot", UNWRITABLE + ".png"],
+        ["sweep", *SHORT, "--vary", "drag.cd[0]=1:2:2", "--out", UNWRITABLE + ".csv"],
+        ["fit", "auviking", "LOG", "--free", "drag.cd", "--out", UNWRITABLE + ".toml"],
+        ["fit", "auviking", "LOG", "--free", "drag.cd", "--report", UNWRITABLE + ".json"],
+        ["estimate", "--box", "0.5", "0.4", "0.1", "--mass", "20", "--out", UNWRITABLE],
+        ["make-logs", "--out-dir", UNWRITABLE],
+        ["optimize", *SHORT, "--design", "drag.cd[0]=0.5:2", "--objective", "pitch",
+         "--out", UNWRITABLE + ".toml"],
+        ["calibrate", "--out", UNWRITABLE + ".toml"],
+        ["reproduce", "--out", UNWRITABLE],
+    ],
+)
+def test_unwritable_output_is_refused_before_compute(argv, tmp_path, capsys, no_compute):
+    log = write_free_log(tmp_path / "log.csv")
+    argv = [str(log) if a == "LOG" else a for a in argv]
+    assert main(argv) == 2
+    one_line_error(capsys, "not writable")
+
+
+def test_output_folder_suffix_and_file_in_the_way(tmp_path, capsys, no_compute):
+    log = write_free_log(tmp_path / "log.csv")
+    (tmp_path / "dir").mkdir()
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    cases = [
+        (["simulate", *SHORT, "--out", str(tmp_path / "dir")], "is a folder"),
+        (["sweep", *SHORT, "--vary", "drag.cd[0]=1:2:2", "--out", str(tmp_path)], "is a folder"),
+        (["simulate", *SHORT, "--plot", str(tmp_path / "x.xyz")], "cannot write a '.xyz' figure"),
+        (["sweep", *SHORT, "--vary", "drag.cd[0]=1:2:2", "--out", str(tmp_path / "s.csv"),
+          "--plot", str(tmp_path / "s.xyz")], "'.xyz' figure"),
+        (["fit", "auviking", str(log), "--free", "drag.cd", "--report", str(tmp_path / "r.json"),
+          "--plot", str(tmp_path / "fit.xyz")], "'.xyz' figure"),
+        (["make-logs", "--out-dir", str(a_file)], "exists and is not a folder"),
+        (["simulate", *SHORT, "--out", str(a_file / "x.csv")], "is a file, not a folder"),
+    ]
+    for argv, words in cases:
+        assert main(argv) == 2, argv
+        one_line_error(capsys, words)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dir", "file", "log.csv"]
+    assert not list((tmp_path / "dir").iterdir())
+
+
+def test_fit_start_outside_its_domain(tmp_path, capsys, no_compute):
+    log = write_free_log(tmp_path / "log.csv")
+    argv = ["fit", "auviking", str(log), "--free", "drag.cd"]
+    assert main([*argv, "--start", "drag.cd[0]=-1"]) == 2
+    one_line_error(capsys, "--start drag.cd[0]=-1", "must be >= 0")
+    assert main([*argv, "--start", "drag.cd[0]=0"]) == 2
+    one_line_error(capsys, "--start drag.cd[0]=0", "must be above 0", "log transform")
+    assert main([*argv, "--bound", "drag.cd=0.5:2", "--start", "drag.cd[1]=3"]) == 2
+    one_line_error(capsys, "--start drag.cd[1]=3", "strictly inside (0.5, 2)")
+    assert main([*argv, "--start", "drag.rotational[0]=1"]) == 2
+    one_line_error(capsys, "--start drag.rotational[0]=1", "not a free parameter")
+
+
+def test_sizes_are_estimated_and_refused_up_front(tmp_path, capsys, no_compute, monkeypatch):
+    sc = tmp_path / "long.toml"
+    sc.write_text("duration = 1e9\n[voltages]\nV1 = [[0, 12]]\n")
+    assert main(["simulate", "--scenario", str(sc), "--yes"]) == 2
+    one_line_error(capsys, str(sc), "RK4 steps", "TiB of memory, more than this machine's")
+    assert main(["sweep", "--vary", "body.mass=30:34:100000000000", "--out",
+                 str(tmp_path / "s.csv"), "--yes"]) == 2
+    one_line_error(capsys, "--vary: 100,000,000,000 variants", "of memory")
+    # A big grid that fits in memory but takes hours: refused with the estimate unless --yes.
+    argv = ["sweep", "--vary", "body.mass=30:34:1000", "--vary", "drag.cd[0]=1:2:1000",
+            "--out", str(tmp_path / "s.csv"), "--devices", "1"]
+    assert main(argv) == 2
+    one_line_error(capsys, "--vary: 1,000,000 variants x 30,000 RK4 steps", " h ", "--yes")
+
+    def reached(*a, **k):
+        raise UserError("reached the sweep")
+
+    monkeypatch.setattr(sw, "sweep", reached)
+    assert main([*argv, "--yes"]) == 2
+    one_line_error(capsys, "reached the sweep")
+    assert main(["make-logs", "--out-dir", str(tmp_path / "l"), "--dt", "1e-9"]) == 2
+    one_line_error(capsys, "--scenarios dive at --dt 1e-09", "RK4 steps")
+    assert main(["fit", "auviking", str(write_free_log(tmp_path / "log.csv")), "--free",
+                 "drag.cd", "--dt", "1e-10"]) == 2
+    one_line_error(capsys, "the logs", "--dt 1e-10", "memory")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["log.csv", "long.toml"]
+
+
+def test_a_write_that_fails_is_a_one_line_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(OutputError, match="cannot write"):
+        atomic_write_text(blocker / "out.csv", "text")
+    assert OutputError.exit_code == 1 and issubclass(OutputError, UserError)
+
+
+# --------------------------------------------------------------------------------------------
+# 6. make-logs perturbs any vehicle's thrusters, by index
+
+
+def five_thruster_vehicle(tmp_path) -> Path:
+    text = dump_vehicle(load_vehicle("auviking"))
+    head, first, *rest = text.split("[[thrusters]]")
+    tables = [first, *rest]
+    names = ["bow", "stern", "left", "right", "down"]
+    new = [tables[k % 3].replace(f'name = "{n}"', f'name = "{names[k]}"')
+           for k, n in zip(range(5), ["port", "starboard", "vertical"] * 2, strict=False)]
+    path = tmp_path / "five.toml"
+    path.write_text(head + "".join("[[thrusters]]" + t for t in new))
+    return path
+
+
+def test_make_logs_perturbs_every_thruster_of_any_vehicle(tmp_path, capsys):
+    from identification import synthetic
+
+    veh = five_thruster_vehicle(tmp_path)
+    v = load_vehicle(veh)
+    assert v.thruster_names == ("bow", "stern", "left", "right", "down")
+    out = tmp_path / "logs"
+    assert main(["make-logs", str(veh), "--out-dir", str(out), "--scenarios", "", "--quiet"]) == 0
+    t = load_vehicle(out / "truth.toml")
+    gammas = [float(th.gamma) for th in t.thrusters]
+    dbetas = [float(th.dbeta) for th in t.thrusters]
+    assert gammas == [1.30, 0.80, 1.15, 1.30, 0.80] and dbetas == [0.85, 1.20, 0.92, 0.85, 1.20]
+    assert main(["make-logs", str(veh), "--out-dir", str(out), "--scenarios", "",
+                 "--unperturbed", "--quiet"]) == 0
+    t = load_vehicle(out / "truth.toml")
+    assert [float(th.gamma) for th in t.thrusters] == [1.0] * 5
+    # AUViking's values are the ones it always had
+    auv = load_vehicle("auviking")
+    assert synthetic.perturbation(auv) == synthetic.PERTURBATION
+    assert synthetic.PERTURBATION["thrusters.starboard.gamma"] == 0.80
+    assert synthetic.PERTURBATION["thrusters.vertical.dbeta"] == 0.92
+
+
+# --------------------------------------------------------------------------------------------
+# 7. A corrupt compile-cache entry is replaced
+
+
+CACHE_SCRIPT = textwrap.dedent("""
+    import sys, warnings
+    from pathlib import Path
+    import auvjax, jax, jax.numpy as jnp
+    from auvjax.commands.common import enable_compilation_cache
+    enable_compilation_cache()
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        jax.jit(lambda x: jnp.sin(x) * 3.0 + x ** 2)(jnp.arange(5.0)).block_until_ready()
+    print(sum("persistent compilation cache" in str(x.message) for x in w))
+""")
+
+
+def test_corrupt_cache_entry_is_rewritten(tmp_path):
+    cache = tmp_path / "xla"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"} | {
+        "AUVJAX_CACHE_DIR": str(cache)}
+
+    def run() -> int:
+        res = subprocess.run([sys.executable, "-c", CACHE_SCRIPT], capture_output=True,
+                             text=True, env=env, timeout=120)
+        assert res.returncode == 0, res.stderr
+        return int(res.stdout.strip().splitlines()[-1])
+
+    assert run() == 0
+    entries = list(cache.glob("*-cache"))
+    assert entries
+    for e in entries:
+        e.write_bytes(b"not an executable")
+    assert run() > 0  # JAX warns once about the bad entry ...
+    assert all(e.read_bytes() != b"not an executable" for e in entries)
+    assert run() == 0  # ... which was replaced: no warning and no recompile again
+
+
+# --------------------------------------------------------------------------------------------
+# 8. Output files get the user's permissions
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o002, 0o077])
+def test_outputs_get_the_umask_permissions(tmp_path, umask):
+    old = os.umask(umask)
+    try:
+        path = tmp_path / "out.csv"
+        atomic_write_text(path, "a\n")
+        assert (path.stat().st_mode & 0o777) == 0o666 & ~umask
+        path.chmod(0o640)  # a file replaced keeps its permissions
+        atomic_write_text(path, "b\n")
+        assert (path.stat().st_mode & 0o777) == 0o640 and path.read_text() == "b\n"
+    finally:
+        os.umask(old)
+
+
+# --------------------------------------------------------------------------------------------
+# 9. Smaller items
+
+
+def test_time_errors_name_the_file_and_the_real_problem(tmp_path, capsys, no_compute):
+    sc = tmp_path / "sc.toml"
+    sc.write_text("duration = 0.005\n[voltages]\nV1 = [[0, 12]]\n")
+    assert main(["simulate", "--scenario", str(sc)]) == 2
+    one_line_error(capsys, str(sc), "output_dt = 0.01 s is longer than the duration 0.005 s")
+    sc.write_text("duration = 1.005\n[voltages]\nV1 = [[0, 12]]\n")
+    assert main(["simulate", "--scenario", str(sc)]) == 2
+    one_line_error(capsys, str(sc), "not a whole multiple of the output interval")
+    assert main(["simulate", "--dt", "2", "--duration", "1"]) == 2
+    one_line_error(capsys, "scenario 'surge'", "--dt 2", "dt = 2 s is longer than the duration")
+    assert main(["simulate", "--dt", "0.003"]) == 2
+    one_line_error(capsys, "scenario 'surge' (with --dt 0.003)", "not a whole multiple of dt")
+
+
+def test_nan_text_in_a_log_is_refused(tmp_path, auviking):
+    from identification.logs import LogError, read_log
+
+    log = tmp_path / "l.csv"
+    for column, row in (("V2", "0.01,0,nan,0,0.1"), ("z", "0.01,0,0,0,NaN")):
+        log.write_text(f"# mode: free\nt,V1,V2,V3,z\n0,0,0,0,0\n{row}\n0.02,0,0,0,\n")
+        with pytest.raises(LogError, match=f"{log}:4: column '{column}': non-finite value"):
+            read_log(log, auviking)
+    log.write_text("# mode: free\nt,V1,V2,V3,z\n0,0,0,0,0\n0.01,0,0,0,\n0.02,0,0,0,1\n")
+    assert np.isnan(read_log(log, auviking).channels["z"][1])  # an empty cell is missing
+
+
+def test_nan_scenario_voltage_says_so(tmp_path, capsys, no_compute):
+    sc = tmp_path / "sc.toml"
+    sc.write_text("duration = 1.0\n[voltages]\nV1 = [[0, 0], [1, nan]]\n")
+    assert main(["simulate", "--scenario", str(sc)]) == 2
+    one_line_error(capsys, str(sc), "voltages.V1: point 2", "non-finite voltage")
+
+
+def test_noise_scale_must_be_non_negative(tmp_path, capsys, no_compute):
+    assert main(["make-logs", "--out-dir", str(tmp_path / "l"), "--noise-scale", "-1"]) == 2
+    one_line_error(capsys, "--noise-scale", "must be a number >= 0 (0: noise-free)")
+
+
+def test_optimize_failed_start_exits_1(capsys, monkeypatch):
+    """The real optimiser up to its start, with the compiled objective replaced by one whose
+    run of the starting design failed (status code 1)."""
+    import jax.numpy as jnp
+
+    import auvjax.design as ds
+
+    class Compiled:
+        def __call__(self, p, *args):
+            return jnp.asarray(1.0), jnp.zeros_like(p), jnp.asarray(1)
+
+    class Lowered:
+        def compile(self):
+            return Compiled()
+
+    class Fake:
+        def lower(self, *a, **k):
+            return Lowered()
+
+    monkeypatch.setattr(ds, "_value_and_grad", Fake())
+    monkeypatch.setenv("AUVJAX_CACHE_DIR", "")
+    assert main(["optimize", *SHORT, "--design", "drag.cd[0]=0.5:2", "--objective", "pitch",
+                 "--quiet"]) == 1
+    one_line_error(capsys, "the run of the starting design failed")
+
+
+def test_nan_metric_fails_the_variant_with_a_reason(auviking):
+    """The rows of a chunk whose user metric is NaN: failed, reason, read back on resume."""
+    variants = sw.parse_vary(auviking, [f"{MASS}=30:31:2"])
+    plan = sw._plan(auviking, TINY, variants, {"mine": lambda traj, v: traj.x[-1, 0]}, 2, 89.0)
+    m = len(plan.names)
+    values = np.ones((m, 2))
+    values[-1, 1] = np.nan  # variant 1's user metric
+    recs = sw._collect(plan, [0], (values, np.zeros(2, int), np.zeros(2, int)), 1e-3)
+    assert recs[0][0] == 0 and recs[1][0] == sw.NAN_METRIC + m - 1
+    text = plan.format_rows(recs)
+    row0, row1 = (r.split(",") for r in text.splitlines())
+    assert row0[2] == "ok" and "" not in row0[3:-2]
+    assert row1[2] == "failed" and row1[-1] == "metric 'mine' is NaN" and set(row1[3:-1]) == {""}
+    i, rec = plan.parse_row(row1, "here")
+    assert i == 1 and rec[0] == recs[1][0]
+
+
+def test_estimate_refuses_a_cb_outside_the_box(tmp_path, capsys):
+    out = tmp_path / "v.toml"
+    assert main(["estimate", "--box", "0.1", "0.1", "0.1", "--mass", "1", "--cb", "0", "0", "5",
+                 "--out", str(out)]) == 2
+    one_line_error(capsys, "--cb: 0 0 5 lies outside the box")
+    assert main(["estimate", "--box", "0.5", "0.4", "0.03", "--mass", "5", "--out",
+                 str(out)]) == 2
+    one_line_error(capsys, "--cb", "the default")
+    assert not out.exists()
+
+
+def test_implausible_voltage_and_current_are_warned_about(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("AUVJAX_CACHE_DIR", "")
+    sc = tmp_path / "kv.toml"
+    sc.write_text("duration = 0.05\n[voltages]\nV1 = [[0, 1000]]\n")
+    assert main(["simulate", "--scenario", str(sc), "--out", str(tmp_path / "a.csv"),
+                 "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "voltages.V1 reaches 1000 V" in err and "thruster port: peak motor current" in err
+    assert "Traceback" not in err
+
+
+def test_summary_prints_no_negative_zero():
+    from auvjax.commands.common import format_summary
+
+    s = {k: -1e-6 for k in ("distance", "dx", "dy", "dz", "rise", "top_speed", "final_speed",
+                            "descent_speed", "yaw_change", "max_abs_roll", "max_abs_pitch")}
+    for k in ("thrust", "current", "peak_current", "power_elec", "power_shaft", "rpm"):
+        s[f"{k}1"] = -1e-6
+    text = format_summary(s, ["port"])
+    assert "-0.0" not in text and "0.00 W electrical" in text and "+0.000" in text
