@@ -15,11 +15,21 @@ A scenario file::
     xdot = 0.5                 # names: xdot ydot zdot phidot thetadot psidot x y z phi theta
     psi = 0.3                  #        psi Ua<k> Omega<k>
 
-A thruster not listed gets 0 V. Every key is checked before anything runs.
+A thruster not listed gets 0 V. Thrusters with an ESC (the optional ``esc_*`` keys,
+:mod:`auvjax.esc`) may take pulse-width commands instead::
+
+    supply = 16.0              # battery voltage [V], required with [commands]
+    [commands]                 # (t [s], pwm [us]) breakpoints, linear in between
+    C1 = [[0, 1500], [5, 1800]]    # by number (C<k>) or by thruster name
+    aft_stbd = [[0, 1500], [5, 1800]]
+
+The motor voltage is then duty(pwm(t)) x supply, sampled at every RK4 stage time. Every key
+is checked before anything runs.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import tomllib
@@ -66,18 +76,17 @@ class Scenario:
     output_dt: float = DEFAULT_OUTPUT_DT
     initial: Mapping[str, float] = field(default_factory=dict)
     description: str = ""
+    commands: Mapping[int, tuple[tuple[float, float], ...]] = field(default_factory=dict)
+    supply: float | None = None
 
     def with_times(self, duration: float | None = None, dt: float | None = None,
                    output_dt: float | None = None) -> Scenario:
         """A copy with the duration, step or output interval overridden (None keeps them)."""
-        return Scenario(
-            self.name,
-            self.duration if duration is None else float(duration),
-            self.voltages,
-            self.dt if dt is None else float(dt),
-            self.output_dt if output_dt is None else float(output_dt),
-            self.initial,
-            self.description,
+        return dataclasses.replace(
+            self,
+            duration=self.duration if duration is None else float(duration),
+            dt=self.dt if dt is None else float(dt),
+            output_dt=self.output_dt if output_dt is None else float(output_dt),
         )
 
     def check_times(self, source: str | None = None) -> tuple[int, int]:
@@ -132,6 +141,20 @@ class Scenario:
                 raise ScenarioError(
                     f"{where}: voltages: V{k} given, but vehicle {vehicle.name!r} has {n} thrusters"
                 )
+        for k in self.commands:
+            if not 1 <= k <= n:
+                raise ScenarioError(
+                    f"{where}: commands: C{k} given, but vehicle {vehicle.name!r} has {n} thrusters"
+                )
+            if k in self.voltages:
+                raise ScenarioError(f"{where}: thruster {k} has both voltages and commands")
+            if not vehicle.thrusters[k - 1].has_esc:
+                raise ScenarioError(
+                    f"{where}: commands.C{k}: thruster {vehicle.thrusters[k - 1].name!r} has no "
+                    "ESC keys (esc_deadband, ...); give it voltages"
+                )
+        if self.commands and not (self.supply is not None and self.supply > 0):
+            raise ScenarioError(f"{where}: supply: required (> 0 V) with [commands]")
         known = st.names(n)
         for key in self.initial:
             if key not in known:
@@ -143,7 +166,20 @@ class Scenario:
         """The voltage inputs for this vehicle."""
         self.check(vehicle)
         pts = {k - 1: list(v) for k, v in self.voltages.items()}
-        return VoltageProfile.piecewise_linear(pts, vehicle.n_thrusters)
+        if not self.commands:
+            return VoltageProfile.piecewise_linear(pts, vehicle.n_thrusters)
+        # Through the ESC: sampled at every RK4 stage time (dt / 2), so that the linear
+        # interpolation between samples is exact where the integrator reads it.
+        from auvjax import esc
+
+        t = np.arange(int(round(2 * self.duration / self.dt)) + 1) * (0.5 * self.dt)
+        volts = np.array(VoltageProfile.piecewise_linear(pts, vehicle.n_thrusters).at(t))
+        for k, cmd in self.commands.items():
+            c = np.asarray(cmd, np.float64)
+            pwm = np.interp(t, c[:, 0], c[:, 1])
+            volts[:, k - 1] = np.asarray(esc.motor_voltage(pwm, self.supply,
+                                                           vehicle.thrusters[k - 1]))
+        return VoltageProfile.sampled(t, volts)
 
     def initial_state(self, vehicle: Vehicle, dtype=jnp.float64):
         """The initial state (12 + 2n,), zero except the named elements."""
@@ -178,6 +214,18 @@ BUILTIN = {
         description="V1 (port) at 3 V; 15 s. Seed: top speed about 0.1 m/s, yaw changes by "
         "about 2 pi, slight pitch and roll.",
     ),
+    # ESC-driven thrusters (t200-box: 1, 2 aft, 3, 4 vertical), a 16 V battery
+    "surge-esc": Scenario(
+        "surge-esc", 30.0, {}, commands={1: ((0.0, 1500.0), (5.0, 1700.0)),
+                                         2: ((0.0, 1500.0), (5.0, 1700.0))}, supply=16.0,
+        description="C1 and C2 ramp 1500 -> 1700 us over 5 s on a 16 V supply; 30 s."),
+    "dive-esc": Scenario(
+        "dive-esc", 30.0, {}, commands={3: ((0.0, 1500.0), (5.0, 1700.0)),
+                                        4: ((0.0, 1500.0), (5.0, 1700.0))}, supply=16.0,
+        description="C3 and C4 ramp 1500 -> 1700 us over 5 s on a 16 V supply; 30 s."),
+    "turn-esc": Scenario(
+        "turn-esc", 15.0, {}, commands={1: ((0.0, 1600.0),)}, supply=16.0,
+        description="C1 at 1600 us on a 16 V supply; 15 s."),
 }
 
 
@@ -187,6 +235,54 @@ def _number(where, key, value, positive=True) -> float:
     if positive and value <= 0:
         raise ScenarioError(f"{where}: {key}: must be > 0, got {value!r}")
     return float(value)
+
+
+def _breakpoints(where, table_name, prefix, what, table, vehicle) -> dict[int, tuple]:
+    """{thruster number: ((t, value), ...)} from a ``[voltages]`` or ``[commands]`` table."""
+    if not isinstance(table, Mapping):
+        raise ScenarioError(
+            f"{where}: {table_name}: expected a table of {prefix}<k> = [[t, {what}], ...]"
+        )
+    names = vehicle.thruster_names
+    out: dict[int, tuple] = {}
+    for key, pts in table.items():
+        if key in names:
+            k = names.index(key) + 1
+        elif key.startswith(prefix) and key[1:].isdigit():
+            k = int(key[1:])
+        else:
+            raise ScenarioError(
+                f"{where}: {table_name}.{key}: not {prefix}<k> or a thruster name "
+                f"({', '.join(names)})"
+            )
+        if not 1 <= k <= len(names):
+            raise ScenarioError(
+                f"{where}: {table_name}.{key}: vehicle {vehicle.name!r} has {len(names)} "
+                "thrusters"
+            )
+        if k in out:
+            raise ScenarioError(f"{where}: {table_name}.{key}: thruster {k} given twice")
+        ok = isinstance(pts, list) and pts and all(
+            isinstance(p, list) and len(p) == 2 and all(
+                isinstance(q, int | float) and not isinstance(q, bool) for q in p)
+            for p in pts
+        )
+        if not ok:
+            raise ScenarioError(
+                f"{where}: {table_name}.{key}: expected a non-empty list of [t, {what}] number "
+                "pairs"
+            )
+        for j, (t, v) in enumerate(pts):
+            if not (math.isfinite(t) and math.isfinite(v)):
+                raise ScenarioError(
+                    f"{where}: {table_name}.{key}: point {j + 1} [{t!r}, {v!r}]: non-finite "
+                    f"{'time' if not math.isfinite(t) else ('voltage' if what == 'V' else what)}"
+                )
+        times = [p[0] for p in pts]
+        if any(b <= a for a, b in zip(times, times[1:], strict=False)):
+            raise ScenarioError(f"{where}: {table_name}.{key}: times must be strictly increasing")
+        out[k] = tuple((float(t), float(v)) for t, v in pts)
+    return out
 
 
 def load_scenario(path: str | os.PathLike, vehicle: Vehicle) -> Scenario:
@@ -199,56 +295,24 @@ def load_scenario(path: str | os.PathLike, vehicle: Vehicle) -> Scenario:
         raise ScenarioError(f"{where}: cannot read scenario file: {exc.strerror}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{where}: TOML syntax error: {exc}") from None
-    allowed = {"name", "duration", "dt", "output_dt", "voltages", "initial", "description"}
+    allowed = {"name", "duration", "dt", "output_dt", "voltages", "initial", "description",
+               "commands", "supply"}
     for key in data:
         if key not in allowed:
             raise ScenarioError(
                 f"{where}: {key}: unknown key (expected {', '.join(sorted(allowed))})"
             )
-    for key in ("duration", "voltages"):
+    for key in ("duration",):
         if key not in data:
             raise ScenarioError(f"{where}: {key}: missing required key")
+    if "voltages" not in data and "commands" not in data:
+        raise ScenarioError(f"{where}: voltages: missing required key (or [commands])")
     duration = _number(where, "duration", data["duration"])
     dt = _number(where, "dt", data.get("dt", DEFAULT_DT))
     output_dt = _number(where, "output_dt", data.get("output_dt", DEFAULT_OUTPUT_DT))
-    if not isinstance(data["voltages"], Mapping):
-        raise ScenarioError(f"{where}: voltages: expected a table of V<k> = [[t, V], ...]")
-    names = vehicle.thruster_names
-    voltages: dict[int, tuple] = {}
-    for key, pts in data["voltages"].items():
-        if key in names:
-            k = names.index(key) + 1
-        elif key.startswith("V") and key[1:].isdigit():
-            k = int(key[1:])
-        else:
-            raise ScenarioError(
-                f"{where}: voltages.{key}: not V<k> or a thruster name ({', '.join(names)})"
-            )
-        if not 1 <= k <= len(names):
-            raise ScenarioError(
-                f"{where}: voltages.{key}: vehicle {vehicle.name!r} has {len(names)} thrusters"
-            )
-        if k in voltages:
-            raise ScenarioError(f"{where}: voltages.{key}: thruster {k} given twice")
-        ok = isinstance(pts, list) and pts and all(
-            isinstance(p, list) and len(p) == 2 and all(
-                isinstance(q, int | float) and not isinstance(q, bool) for q in p)
-            for p in pts
-        )
-        if not ok:
-            raise ScenarioError(
-                f"{where}: voltages.{key}: expected a non-empty list of [t, V] number pairs"
-            )
-        for j, (t, v) in enumerate(pts):
-            if not (math.isfinite(t) and math.isfinite(v)):
-                raise ScenarioError(
-                    f"{where}: voltages.{key}: point {j + 1} [{t!r}, {v!r}]: non-finite "
-                    f"{'time' if not math.isfinite(t) else 'voltage'}"
-                )
-        times = [p[0] for p in pts]
-        if any(b <= a for a, b in zip(times, times[1:], strict=False)):
-            raise ScenarioError(f"{where}: voltages.{key}: times must be strictly increasing")
-        voltages[k] = tuple((float(t), float(v)) for t, v in pts)
+    voltages = _breakpoints(where, "voltages", "V", "V", data.get("voltages", {}), vehicle)
+    commands = _breakpoints(where, "commands", "C", "pwm", data.get("commands", {}), vehicle)
+    supply = (_number(where, "supply", data["supply"]) if "supply" in data else None)
     initial = data.get("initial", {})
     if not isinstance(initial, Mapping):
         raise ScenarioError(f"{where}: initial: expected a table of state element = value")
@@ -261,6 +325,8 @@ def load_scenario(path: str | os.PathLike, vehicle: Vehicle) -> Scenario:
         output_dt,
         initial,
         str(data.get("description", "")),
+        commands,
+        supply,
     )
     sc.check(vehicle, where)
     if abs(sc.initial.get("theta", 0.0)) >= math.radians(89.0):
@@ -269,7 +335,8 @@ def load_scenario(path: str | os.PathLike, vehicle: Vehicle) -> Scenario:
 
 
 def get_scenario(name_or_path: str, vehicle: Vehicle) -> Scenario:
-    """A builtin scenario by name (dive, surge, turn) or a scenario file."""
+    """A builtin scenario by name (dive, surge, turn; surge-esc, dive-esc, turn-esc for ESC
+    thrusters) or a scenario file."""
     if name_or_path in BUILTIN:
         sc = BUILTIN[name_or_path]
         sc.check(vehicle, f"scenario {name_or_path!r}")

@@ -762,7 +762,9 @@ def _plan(vehicle, scenario, variants, user, block, theta_limit) -> _Plan:
     vtext = "\n".join(
         [repr(variants.columns), repr(variants.targets), variants.values.tobytes().hex()]
     )
-    sc_text = repr((sorted(scenario.voltages.items()), sorted(scenario.initial.items())))
+    sc_text = repr((sorted(scenario.voltages.items()), sorted(scenario.initial.items()))
+                   + ((sorted(scenario.commands.items()), scenario.supply)
+                      if scenario.commands else ()))
     meta = {
         "sweep": f"auvjax {_version()}",
         "vehicle": vehicle.name,

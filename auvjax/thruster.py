@@ -41,7 +41,9 @@ __all__ = [
     "motor_constants",
     "motor_current",
     "bollard",
+    "steady_state",
     "geared",
+    "U_BLEND",
 ]
 
 
@@ -61,6 +63,14 @@ class ThrusterCoefficients(NamedTuple):
     Kh: jax.Array
     inv_K3: jax.Array  # 1 / K3 = 1 / (rho A L gamma) [1/kg]
     K4: jax.Array  # rho A dbeta [kg/m]
+    qL_rev: jax.Array | None = None  # 1/2 rho A CLmax_reverse (None: symmetric map)
+    qD_rev: jax.Array | None = None
+
+
+# Width of the blend between the forward and the reverse blade coefficients of an asymmetric
+# map, in Up = 0.7 R Omega [m/s]: w = (1 + tanh(Up / U_BLEND)) / 2 is 1 forward, 0 in reverse,
+# smooth (and NaN-free) through Omega = 0 (0.01 m/s is 4 rad/s for the T200's propeller).
+U_BLEND = 0.01
 
 
 def coefficients(th: Thruster, rho) -> ThrusterCoefficients:
@@ -83,6 +93,8 @@ def coefficients(th: Thruster, rho) -> ThrusterCoefficients:
         Kh=th.Kh,
         inv_K3=1.0 / (rho * th.duct_area * th.duct_length * th.gamma),
         K4=rho * th.duct_area * th.dbeta,
+        qL_rev=half_rho_A * th.cl_max_reverse if th.asymmetric else None,
+        qD_rev=half_rho_A * th.cd_max_reverse if th.asymmetric else None,
     )
 
 
@@ -110,8 +122,13 @@ def propeller_forces(Ua, Omega, c: ThrusterCoefficients):
     Up = c.up_per_omega * Omega
     Ua2, Up2, UaUp2 = Ua * Ua, Up * Up, 2.0 * Ua * Up
     diff = Up2 - Ua2
-    lift = c.qL * (c.s2p * diff + c.c2p * UaUp2)  # 1/2 rho A CL V^2 sin(2 alpha_e)
-    drag = c.qD * (Ua2 + Up2 + c.c2p * diff - c.s2p * UaUp2)  # 1/2 rho A CD V^2 (1 - cos 2a_e)
+    qL, qD = c.qL, c.qD
+    if c.qL_rev is not None:  # asymmetric map: reverse coefficients blended in for Omega < 0
+        w = 0.5 * (1.0 + jnp.tanh(Up / U_BLEND))
+        qL = c.qL_rev + w * (c.qL - c.qL_rev)
+        qD = c.qD_rev + w * (c.qD - c.qD_rev)
+    lift = qL * (c.s2p * diff + c.c2p * UaUp2)  # 1/2 rho A CL V^2 sin(2 alpha_e)
+    drag = qD * (Ua2 + Up2 + c.c2p * diff - c.s2p * UaUp2)  # 1/2 rho A CD V^2 (1 - cos 2a_e)
     inv_V = _safe_inv_sqrt(Ua2 + Up2)
     T = (lift * Up - drag * Ua) * inv_V  # Lift cos(theta_f) - Drag sin(theta_f)
     Fp = (lift * Ua + drag * Up) * inv_V  # Lift sin(theta_f) + Drag cos(theta_f)
@@ -175,34 +192,60 @@ def geared(th: Thruster, ratio) -> Thruster:
     return dataclasses.replace(th, K2=th.K2 / ratio, Kh=th.Kh / ratio**2)
 
 
-def bollard(th: Thruster, rho, volts, inflow=0.0, iterations: int = 60):
-    """Steady state (Ua, Omega) of a thruster at constant voltage and inflow, by Newton's method.
+def steady_state(th: Thruster, rho, volts, inflow=0.0, iterations: int = 60):
+    """The equilibrium (Ua, Omega) of a thruster's state equations at constant voltage and
+    inflow: Uadot = Omegadot = 0 (eqs. 18, 31-34), vehicle held.
 
-    Solves Uadot = Omegadot = 0 (vehicle held, thruster sees inflow U). Starts from the
-    no-load motor speed; converges quadratically for the AUViking map.
+    Batched over every point at once (any common shape of ``volts`` and ``inflow``). Newton's
+    method from the no-load motor speed, ``iterations`` steps, outside the derivative
+    (``stop_gradient``); then one more Newton step taken with derivatives: at the converged
+    point that step is zero and its derivative is exactly the implicit-function theorem's,
+    dz/dp = -(dF/dz)^-1 dF/dp, so gradients cost one 2x2 solve per point and do not go through
+    the iterations. At rest (V = U = 0, where dF/dz is singular in Ua) the answer is 0 with a
+    zero, not NaN, derivative.
+
+    Returns:
+        (Ua, Omega), each of the broadcast shape.
+    """
+    c = coefficients(th, rho)
+    volts = jnp.asarray(volts, dtype=jnp.result_type(float))
+    shape = jnp.broadcast_shapes(volts.shape, jnp.shape(inflow))
+    volts = jnp.broadcast_to(volts, shape)
+    inflow = jnp.broadcast_to(jnp.asarray(inflow, volts.dtype), shape)
+
+    def F(z, v, u, cc):
+        Uad, Omd, _, _ = thruster_derivative(z[0], z[1], u, v, cc)
+        return jnp.stack([Uad / cc.inv_K3, Omd])  # K3 Uadot: a force, no 1/K3 in dF/dz
+
+    def jac(z, v, u, cc):
+        Jm = jax.jacfwd(F)(z, v, u, cc)
+        det = Jm[0, 0] * Jm[1, 1] - Jm[0, 1] * Jm[1, 0]
+        singular = jnp.abs(det) <= 1e-300 + 1e-12 * jnp.abs(Jm[1, 1]) * jnp.abs(Jm).max()
+        return jnp.where(singular, -jnp.eye(2, dtype=Jm.dtype), Jm)
+
+    def solve(v, u):
+        cs = jax.tree_util.tree_map(jax.lax.stop_gradient, c)
+        vs, us = jax.lax.stop_gradient(v), jax.lax.stop_gradient(u)
+        sgn = jnp.where(vs >= 0, 1.0, -1.0)
+        z0 = jnp.stack([us + 0.1 * sgn, cs.K2 * vs / cs.K1 * 0.8])
+
+        def body(_, z):
+            return z - jnp.linalg.solve(jac(z, vs, us, cs), F(z, vs, us, cs))
+
+        z = jax.lax.stop_gradient(jax.lax.fori_loop(0, iterations, body, z0))
+        return z - jnp.linalg.solve(jax.lax.stop_gradient(jac(z, vs, us, cs)), F(z, v, u, c))
+
+    z = jax.vmap(solve)(volts.ravel(), inflow.ravel())
+    return z[:, 0].reshape(shape), z[:, 1].reshape(shape)
+
+
+def bollard(th: Thruster, rho, volts, inflow=0.0, iterations: int = 60):
+    """Steady state of a thruster at constant voltage and inflow (:func:`steady_state`).
 
     Returns:
         (Ua, Omega, T, tau_L, current), each shaped like ``volts``.
     """
     c = coefficients(th, rho)
-    volts = jnp.asarray(volts, dtype=jnp.result_type(float))
-    inflow = jnp.broadcast_to(jnp.asarray(inflow, volts.dtype), volts.shape)
-
-    def residual(z, v, u):
-        Uad, Omd, _, _ = thruster_derivative(z[0], z[1], u, v, c)
-        return jnp.stack([Uad, Omd])
-
-    def solve(v, u):
-        sgn = jnp.where(v >= 0, 1.0, -1.0)
-        z0 = jnp.stack([u + 0.1 * sgn, c.K2 * v / c.K1 * 0.8])
-
-        def body(_, z):
-            J = jax.jacfwd(residual)(z, v, u)
-            return z - jnp.linalg.solve(J, residual(z, v, u))
-
-        return jax.lax.fori_loop(0, iterations, body, z0)
-
-    z = jax.vmap(solve)(volts.ravel(), inflow.ravel())
-    Ua, Om = z[:, 0].reshape(volts.shape), z[:, 1].reshape(volts.shape)
+    Ua, Om = steady_state(th, rho, volts, inflow, iterations)
     T, Fp = propeller_forces(Ua, Om, c)
-    return Ua, Om, T, c.up_per_omega * Fp, motor_current(volts, Om, th)
+    return Ua, Om, T, c.up_per_omega * Fp, motor_current(jnp.asarray(volts), Om, th)

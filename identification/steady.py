@@ -1,0 +1,485 @@
+"""Steady-state bench data: fit a thruster model to points of constant command and inflow.
+
+Published thruster data (Blue Robotics' T200 sheets: ``../shared/data/t200/``) are steady
+points: at each ESC command and supply voltage the propeller speed, the supply current and the
+thrust once everything has settled, at zero inflow (bollard). A model is fitted to them
+through its *equilibrium*: for the Healey model, the (Ua, Omega) where Uadot = Omegadot = 0
+(:func:`auvjax.thruster.steady_state`, solved for every point at once inside the
+differentiable program, gradients by the implicit-function theorem), then thrust from the
+four-quadrant map and the supply current through the ESC (:mod:`auvjax.esc`).
+
+Models (:data:`MODELS`), each with the same ESC (dead band, minimum duty, idle current):
+
+- ``healey``: model.md's thruster (armature motor, symmetric blade map, duct momentum);
+- ``healey-asym``: the same with separate blade coefficients in reverse (``cl_max_reverse``,
+  ``cd_max_reverse``: the T200 gives about 20% less thrust backwards at the same speed);
+- ``yoerger``: Yoerger's one-state model (seed eqs. 16-17), Omegadot = beta tau -
+  alpha Omega|Omega| with the armature motor's torque tau = Km (V - Kb Omega) / Ra, and
+  thrust Ct Omega|Omega|; at steady state a quadratic in Omega.
+
+At zero inflow the motor's rotor inertia (Kh) and the duct's gamma and length do not enter a
+steady point, and the blade map's pitch, dbeta, CLmax and CDmax enter through two numbers per
+direction (thrust and torque per Omega^2), so those are held at the template's values and
+CLmax, CDmax (and their reverse values) carry the fit.
+
+Weights: each channel (rpm, current, thrust) is weighted by 1 / sigma_c with sigma_c the
+larger of the scatter the points themselves show (third differences along the command, as
+for logs) and ``floor`` (default 1%) of the channel's largest magnitude: steady averages
+scatter far less than any model of them is accurate, and the floor makes the three channels
+count alike. The same weights serve every model, so their costs, AIC and BIC compare.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from auvjax import esc
+from auvjax import thruster as thr
+from auvjax.errors import UserError
+from auvjax.vehicle import Thruster
+
+__all__ = [
+    "BenchPoints",
+    "BenchFormatError",
+    "read_bluerobotics",
+    "MODELS",
+    "SteadyModel",
+    "SteadyFit",
+    "fit_steady",
+    "predict",
+    "heldout",
+    "t200_template",
+    "RPM",
+    "KGF",
+]
+
+RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
+KGF = 9.80665  # N per kgf
+CHANNELS = ("omega", "current", "thrust")
+
+
+class BenchFormatError(UserError):
+    """A bench data file that cannot be used: ``FILE:LINE: column 'C': what is wrong``."""
+
+
+@dataclass(frozen=True)
+class BenchPoints:
+    """Steady points of one thruster (arrays of shape (N,); NaN where not measured).
+
+    Attributes:
+        name: the file's stem.
+        pwm: ESC command [us]; supply: supply voltage [V]; inflow: water speed along the
+            thruster axis [m/s] (0 on a bollard).
+        omega: propeller rate [rad/s], signed like the command; current: supply current [A];
+            thrust: [N], negative in reverse.
+    """
+
+    name: str
+    pwm: np.ndarray
+    supply: np.ndarray
+    inflow: np.ndarray
+    omega: np.ndarray
+    current: np.ndarray
+    thrust: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.pwm.size)
+
+
+_BR_COLUMNS = ("pwm_us", "rpm", "current_A", "voltage_V", "force_kgf")
+
+
+def read_bluerobotics(path: str | os.PathLike, neutral: float = 1500.0) -> BenchPoints:
+    """One sheet of Blue Robotics' published thruster data (CSV, the T200 README's columns).
+
+    ``rpm`` is unsigned in the sheets: its sign is taken from the command (above ``neutral``
+    forward). kgf -> N, rpm -> rad/s. Raises :class:`BenchFormatError` for a missing column, a
+    non-numeric or non-finite cell, a ragged row, a supply voltage that varies within the
+    sheet, or fewer than 4 rows.
+    """
+    path = str(path)
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except OSError as exc:
+        raise BenchFormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise BenchFormatError(f"{path}: not a text (UTF-8) file") from None
+    if not rows:
+        raise BenchFormatError(f"{path}: empty file")
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in _BR_COLUMNS if c not in header]
+    if missing:
+        raise BenchFormatError(f"{path}:1: column {missing[0]!r}: missing (the Blue Robotics "
+                               f"format has {', '.join(_BR_COLUMNS)})")
+    idx = {c: header.index(c) for c in _BR_COLUMNS}
+    data = {c: [] for c in _BR_COLUMNS}
+    for line, row in enumerate(rows[1:], start=2):
+        if not any(cell.strip() for cell in row):
+            continue
+        if len(row) != len(header):
+            raise BenchFormatError(f"{path}:{line}: {len(row)} cells, the header has "
+                                   f"{len(header)}")
+        for c in _BR_COLUMNS:
+            text = row[idx[c]].strip()
+            try:
+                v = float(text)
+            except ValueError:
+                raise BenchFormatError(f"{path}:{line}: column {c!r}: {text!r} is not a "
+                                       "number") from None
+            if not math.isfinite(v):
+                raise BenchFormatError(f"{path}:{line}: column {c!r}: {text!r} is not finite")
+            data[c].append(v)
+    n = len(data["pwm_us"])
+    if n < 4:
+        raise BenchFormatError(f"{path}: {n} data rows; a fit needs at least 4")
+    arr = {c: np.asarray(v) for c, v in data.items()}
+    vs = arr["voltage_V"]
+    if np.ptp(vs) > 1e-9 * max(abs(float(vs[0])), 1.0):
+        j = int(np.argmax(np.abs(vs - vs[0]) > 1e-9 * max(abs(float(vs[0])), 1.0)))
+        raise BenchFormatError(f"{path}:{j + 2}: column 'voltage_V': {vs[j]:g} V, but the sheet "
+                               f"starts at {vs[0]:g} V: one supply voltage per sheet")
+    if not vs[0] > 0:
+        raise BenchFormatError(f"{path}:2: column 'voltage_V': must be > 0, got {vs[0]:g}")
+    if np.any(arr["rpm"] < 0):
+        j = int(np.argmax(arr["rpm"] < 0))
+        raise BenchFormatError(f"{path}:{j + 2}: column 'rpm': negative ({arr['rpm'][j]:g}); "
+                               "the format's rpm is unsigned")
+    sign = np.sign(arr["pwm_us"] - neutral)
+    return BenchPoints(
+        name=os.path.splitext(os.path.basename(path))[0],
+        pwm=arr["pwm_us"], supply=vs, inflow=np.zeros(n),
+        omega=sign * arr["rpm"] * RPM, current=arr["current_A"], thrust=arr["force_kgf"] * KGF,
+    )
+
+
+def concat(points: Sequence[BenchPoints]) -> BenchPoints:
+    """All points of several sheets as one set (name: the sheets' names joined by +)."""
+    return BenchPoints("+".join(p.name for p in points),
+                       *[np.concatenate([getattr(p, f) for p in points])
+                         for f in ("pwm", "supply", "inflow", "omega", "current", "thrust")])
+
+
+# ---------------------------------------------------------------------------------------------
+# Models
+
+
+class Param(NamedTuple):
+    """A fitted value: name (a thruster key), start, transform (``log`` or ``bounded``)."""
+
+    name: str
+    initial: float
+    transform: str = "log"
+    lower: float = 0.0
+    upper: float = 1.0
+
+    @property
+    def paths(self) -> tuple:
+        return (self.name,)
+
+
+def _value(p: Param, theta):
+    if p.transform == "log":
+        return p.initial * jnp.exp(theta)
+    if p.transform == "linear":
+        return p.initial + abs(p.initial) * theta
+    f0 = (p.initial - p.lower) / (p.upper - p.lower)
+    return p.lower + (p.upper - p.lower) * jax.nn.sigmoid(theta + math.log(f0 / (1.0 - f0)))
+
+
+def _dvalue(p: Param, theta) -> float:
+    return float(jax.grad(lambda t: _value(p, t))(float(theta)))
+
+
+def t200_template() -> Thruster:
+    """Starting values for a T200-class thruster (76 mm propeller, duct as long as it is wide;
+    motor and blade numbers are rough starts that the fit replaces)."""
+    R = 0.038
+    Kb, Ra, J = 0.013, 0.45, 2.0e-5
+    K2 = Kb / (Ra * J)
+    return Thruster(
+        name="t200", position=jnp.zeros(3), direction=jnp.asarray([1.0, 0.0, 0.0]),
+        K1=jnp.asarray(Kb * K2), K2=jnp.asarray(K2), Kh=jnp.asarray(1.0 / J),
+        radius=jnp.asarray(R), pitch=jnp.asarray(math.pi / 4),
+        duct_area=jnp.asarray(math.pi * R * R),
+        duct_length=jnp.asarray(0.076), gamma=jnp.asarray(1.0), dbeta=jnp.asarray(1.0),
+        cl_max=jnp.asarray(0.3), cd_max=jnp.asarray(0.1),
+        cl_max_reverse=jnp.asarray(0.3), cd_max_reverse=jnp.asarray(0.1),
+        esc_neutral=jnp.asarray(1500.0), esc_span=jnp.asarray(400.0),
+        esc_deadband=jnp.asarray(30.0), esc_min_duty=jnp.asarray(0.05),
+        esc_idle_current=jnp.asarray(0.05),
+    )
+
+
+# The dead band's edge has no gradient (a point is in it or not): it is read off the data
+# (:func:`deadband_from_data`) and held; the duty just outside it sets the slope of the duty.
+_ESC_PARAMS = (Param("esc_min_duty", 0.05, "bounded", 0.0, 0.5),
+               Param("esc_idle_current", 0.05))
+
+
+@dataclass(frozen=True)
+class SteadyModel:
+    """A steady-state thruster model: its parameters and how they predict a point."""
+
+    name: str
+    description: str
+    params: tuple
+
+    def thruster(self, values: dict, template: Thruster) -> Thruster:
+        """The template with the fitted values: Kb and Ra set K1 = Kb K2 and K2 = Kb Kh / Ra
+        (model.md: Kb = K1 / K2, Ra = Kb / (K2 J), J = 1 / Kh kept); ``healey`` has no reverse
+        keys (model.md's symmetric map). Yoerger's model has no Healey table."""
+        if self.name == "yoerger":
+            raise UserError("Yoerger's model is not a Healey thruster: no [[thrusters]] table")
+        v = {k: jnp.asarray(x) for k, x in values.items()}
+        Kb, Ra = v.pop("Kb"), v.pop("Ra")
+        K2 = Kb * template.Kh / Ra
+        v.update(K1=Kb * K2, K2=K2)
+        if self.name == "healey":
+            v.update(cl_max_reverse=None, cd_max_reverse=None)
+        return dataclasses.replace(template, **v)
+
+    def predict(self, values: dict, template: Thruster, rho, pwm, supply, inflow):
+        """(omega, supply current, thrust) at each point."""
+        if self.name == "yoerger":
+            return _yoerger(values, template, pwm, supply)
+        th = self.thruster(values, template)
+        V = esc.motor_voltage(pwm, supply, th)
+        Ua, Om = thr.steady_state(th, rho, V, inflow)
+        T, _ = thr.propeller_forces(Ua, Om, thr.coefficients(th, rho))
+        return Om, esc.supply_current(pwm, thr.motor_current(V, Om, th), th), T
+
+
+def _yoerger(v, template, pwm, supply):
+    """Steady state of Yoerger's model: Km (V - Kb W) / Ra = Cq W|W| (Km = Kb), T = Ct W|W|."""
+    esc_th = dataclasses.replace(template, **{k: v[k] for k in
+                                              ("esc_min_duty", "esc_idle_current")})
+    V = esc.motor_voltage(pwm, supply, esc_th)
+    Kb, Ra, Cq, Ct = v["Kb"], v["Ra"], v["Cq"], v["Ct"]
+    b = Kb * Kb / Ra
+    W = jnp.sign(V) * (jnp.sqrt(b * b + 4.0 * Cq * Kb * jnp.abs(V) / Ra) - b) / (2.0 * Cq)
+    I_m = (V - Kb * W) / Ra
+    return W, esc.supply_current(pwm, I_m, esc_th), Ct * W * jnp.abs(W)
+
+
+_MOTOR = (Param("Kb", 0.013), Param("Ra", 0.45))
+MODELS = {
+    "healey": SteadyModel(
+        "healey", "Healey (model.md: armature motor, symmetric blade map, duct) + ESC",
+        _MOTOR + (Param("cl_max", 0.3), Param("cd_max", 0.1)) + _ESC_PARAMS),
+    "healey-asym": SteadyModel(
+        "healey-asym", "Healey + ESC + reverse blade coefficients",
+        _MOTOR + (Param("cl_max", 0.3), Param("cd_max", 0.1), Param("cl_max_reverse", 0.3),
+                  Param("cd_max_reverse", 0.1)) + _ESC_PARAMS),
+    "yoerger": SteadyModel(
+        "yoerger", "Yoerger one-state (seed eqs. 16-17) + armature motor + ESC",
+        _MOTOR + (Param("Cq", 2.0e-6), Param("Ct", 3.0e-4)) + _ESC_PARAMS),
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# Fit
+
+
+def _scatter(pts: BenchPoints, y: np.ndarray) -> float | None:
+    """Noise std of a channel from third differences along the command (per sheet)."""
+    d3 = []
+    for s in np.unique(pts.supply):
+        m = (pts.supply == s) & np.isfinite(y)
+        order = np.argsort(pts.pwm[m])
+        ys = y[m][order]
+        if ys.size >= 4:
+            d3.append(ys[3:] - 3 * ys[2:-1] + 3 * ys[1:-2] - ys[:-3])
+    if not d3:
+        return None
+    return float(1.4826 * np.median(np.abs(np.concatenate(d3))) / math.sqrt(20.0))
+
+
+def channel_sigmas(pts: BenchPoints, floor: float = 0.01) -> dict:
+    """{channel: weight std} (module docstring)."""
+    out = {}
+    for c in CHANNELS:
+        y = getattr(pts, c)
+        big = float(np.nanmax(np.abs(y))) if np.isfinite(y).any() else 1.0
+        s = _scatter(pts, y) or 0.0
+        out[c] = max(s, floor * big, 1e-12)
+    return out
+
+
+@dataclass
+class SteadyFit:
+    """A fitted steady-state model and its statistics."""
+
+    model: SteadyModel
+    values: dict
+    estimates: list  # identification.fit.ParameterEstimate
+    correlation: np.ndarray
+    sigma: dict
+    cost: float
+    n_points: int
+    n_residuals: int
+    aic: float
+    bic: float
+    rms: dict  # channel -> rms error over the fitted points
+    converged: bool
+    message: str
+    iterations: int
+    warnings: list
+    thruster: Thruster | None  # the fitted Healey thruster (None for Yoerger's model)
+    template: Thruster  # the template the fit used (its dead band read off the data)
+
+
+def _residual_fn(model, template, rho, pts, sigma):
+    data = {c: jnp.asarray(np.nan_to_num(getattr(pts, c))) for c in CHANNELS}
+    mask = {c: jnp.asarray(np.isfinite(getattr(pts, c))) for c in CHANNELS}
+    pwm, sup, inf = (jnp.asarray(pts.pwm), jnp.asarray(pts.supply), jnp.asarray(pts.inflow))
+
+    def residual(theta):
+        values = {p.name: _value(p, theta[i]) for i, p in enumerate(model.params)}
+        pred = model.predict(values, template, rho, pwm, sup, inf)
+        parts = [jnp.where(mask[c], (y - data[c]) / sigma[c], 0.0)
+                 for c, y in zip(CHANNELS, pred, strict=True)]
+        return jnp.concatenate(parts)
+
+    return residual
+
+
+def deadband_from_data(points: Sequence[BenchPoints], neutral: float = 1500.0) -> float:
+    """The ESC's dead band [us] seen in the data: midway between the largest |pwm - neutral|
+    at which nothing turns (|rpm| below 3% of the sheet's largest: the ESC starts the motor
+    with a jump to about 10%) and the smallest at which it does, per sheet and side, the
+    median of them."""
+    edges = []
+    for p in points:
+        x = p.pwm - neutral
+        still = np.abs(p.omega) < 0.03 * np.nanmax(np.abs(p.omega))
+        for side in (1.0, -1.0):
+            a = side * x
+            off = a[(a > 0) & still]
+            on = a[(a > 0) & ~still]
+            if on.size:
+                lo = float(off.max()) if off.size else 0.0
+                hi = float(on[on > lo].min()) if np.any(on > lo) else lo
+                edges.append(0.5 * (lo + hi))
+    if not edges:
+        raise UserError("no point of the sheets lies in the ESC's dead band or outside it")
+    return float(np.median(edges))
+
+
+def fit_steady(points: Sequence[BenchPoints], model: str = "healey-asym",
+               template: Thruster | None = None, rho: float = 1000.0,
+               sigma: dict | None = None, floor: float = 0.01, max_iterations: int = 300,
+               rse_threshold: float = 0.02, corr_threshold: float = 0.95,
+               progress=None) -> SteadyFit:
+    """Fit a steady-state model (:data:`MODELS`) to bench points by Levenberg-Marquardt.
+
+    Args:
+        points: one or more sheets; template: the thruster whose other keys are kept
+            (default :func:`t200_template`); rho: water density.
+        sigma: {channel: weight std} (default :func:`channel_sigmas` of the points).
+        floor: the weights' floor, a fraction of each channel's largest magnitude.
+
+    Returns:
+        :class:`SteadyFit` (standard errors widened by the residual variance when it exceeds
+        1; correlations; identifiability as for log fits).
+    """
+    from identification.fit import _correlation, _covariance, _judge
+    from identification.optimize import levenberg_marquardt
+
+    if model not in MODELS:
+        raise UserError(f"model {model!r}: expected one of {', '.join(MODELS)}")
+    m = MODELS[model]
+    template = template or t200_template()
+    template = dataclasses.replace(template, esc_deadband=jnp.asarray(deadband_from_data(points)))
+    pts = concat(points)
+    sigma = sigma or channel_sigmas(pts, floor)
+    residual = jax.jit(_residual_fn(m, template, rho, pts, sigma))
+    jac = jax.jit(jax.jacfwd(_residual_fn(m, template, rho, pts, sigma)))
+
+    def res(z):
+        r = residual(jnp.asarray(z))
+        return r, bool(jnp.all(jnp.isfinite(r)))
+
+    def lin(z):
+        r, ok = res(z)
+        J = jac(jnp.asarray(z))
+        ok = ok and bool(jnp.all(jnp.isfinite(J)))
+        return r, ok, J.T @ J, J.T @ r
+
+    theta0 = np.zeros(len(m.params))
+    out = levenberg_marquardt(res, lin, theta0, max_iterations=max_iterations, progress=progress)
+    theta = np.asarray(out.x)
+    r, _, A, _ = lin(theta)
+    r, A = np.asarray(r), np.asarray(A)
+    n_res = int(sum(np.isfinite(getattr(pts, c)).sum() for c in CHANNELS))
+    k = len(m.params)
+    cost = 0.5 * float(r @ r)
+    s2 = 2.0 * cost / max(n_res - k, 1)
+    cov = _covariance(A) * max(1.0, s2)
+    values = {p.name: float(_value(p, theta[i])) for i, p in enumerate(m.params)}
+    se = np.sqrt(np.diag(cov)) * np.abs([_dvalue(p, theta[i]) for i, p in enumerate(m.params)])
+    corr = _correlation(cov)
+    names = [p.name for p in m.params]
+    estimates = [_judge(p, values[p.name], se[i], corr, i, names, rse_threshold, corr_threshold,
+                        () if out.converged else ("not judged: the fit did not converge",))
+                 for i, p in enumerate(m.params)]
+    warnings = [f"not identifiable: {e.name}: " + "; ".join(e.reasons)
+                for e in estimates if e.reasons and out.converged]
+    rss = float(r @ r)
+    aic = n_res * math.log(rss / n_res) + 2 * k
+    bic = n_res * math.log(rss / n_res) + k * math.log(n_res)
+    pred = predict_values(m, values, template, rho, pts)
+    rms = {c: float(np.sqrt(np.nanmean((pred[c] - getattr(pts, c)) ** 2))) for c in CHANNELS}
+    return SteadyFit(m, values, estimates, corr, sigma, cost, len(pts), n_res, aic, bic, rms,
+                     bool(out.converged), out.message, out.iterations, warnings,
+                     None if m.name == "yoerger" else m.thruster(values, template), template)
+
+
+def predict_values(model: SteadyModel, values: dict, template: Thruster, rho,
+                   pts: BenchPoints) -> dict:
+    """{channel: (N,) prediction} of a model with given values at the points' commands."""
+    vals = {k: jnp.asarray(v) for k, v in values.items()}
+    om, cur, th = model.predict(vals, template, rho, jnp.asarray(pts.pwm),
+                                jnp.asarray(pts.supply), jnp.asarray(pts.inflow))
+    return {"omega": np.asarray(om), "current": np.asarray(cur), "thrust": np.asarray(th)}
+
+
+def predict(th: Thruster, rho, pwm, supply, inflow=0.0) -> dict:
+    """Steady (omega [rad/s], supply current [A], thrust [N]) of a thruster with an ESC at
+    commands ``pwm`` [us] and supply voltages ``supply`` [V] (arrays, broadcast)."""
+    if not th.has_esc:
+        raise UserError(f"thruster {th.name!r} has no ESC keys (esc_deadband, ...): it takes "
+                        "voltages, not commands")
+    pwm = jnp.asarray(pwm, jnp.float64)
+    V = esc.motor_voltage(pwm, jnp.asarray(supply, jnp.float64), th)
+    Ua, Om = thr.steady_state(th, rho, V, inflow)
+    T, _ = thr.propeller_forces(Ua, Om, thr.coefficients(th, rho))
+    cur = esc.supply_current(pwm, thr.motor_current(V, Om, th), th)
+    return {"omega": np.asarray(Om), "current": np.asarray(cur), "thrust": np.asarray(T)}
+
+
+def heldout(points: Sequence[BenchPoints], model: str = "healey-asym", **kw) -> list:
+    """Fit on all sheets but one, predict that one, for each: a list of dicts with the sheet,
+    its supply voltage and the rms errors of rpm, current and thrust, each as a fraction of
+    the sheet's largest magnitude of that channel."""
+    out = []
+    for i, p in enumerate(points):
+        rest = [q for j, q in enumerate(points) if j != i]
+        f = fit_steady(rest, model, **kw)
+        pred = predict_values(f.model, f.values, f.template, kw.get("rho", 1000.0), p)
+        row = dict(sheet=p.name, supply=float(p.supply[0]), converged=f.converged)
+        for c in CHANNELS:
+            y = getattr(p, c)
+            row[c] = float(np.sqrt(np.nanmean((pred[c] - y) ** 2)) / np.nanmax(np.abs(y)))
+        out.append(row)
+    return out
