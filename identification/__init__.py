@@ -12,6 +12,8 @@ gradient-based least squares through it, with their uncertainty:
   identifiability and fit quality;
 - :mod:`.report`, :mod:`.plots`: ``fit.json``, the fitted vehicle TOML, figures;
 - :mod:`.synthetic`: noisy, gappy, multi-rate logs from a known vehicle, for tests and studies;
+- :mod:`.steady`: steady-state bench sheets (published thruster data) fitted through the
+  thruster's equilibrium, with an ESC and reverse blade coefficients;
 - :mod:`.features`: feature targets, scalar figures of simulated runs ("dives 6 m in 30 s")
   with tolerances, fitted by the same Levenberg-Marquardt (:func:`fit_features`), and the
   sensitivity of each figure to each candidate parameter (:func:`sensitivity`).
@@ -20,12 +22,12 @@ Typical use::
 
     import jax; jax.config.update("jax_enable_x64", True)
     from auvjax import load_vehicle
-    from identification import read_log, fit, Settings
+    from identification import read_log, fit
 
     vehicle = load_vehicle("auviking")
     logs = [read_log(p, vehicle) for p in ("dive.csv", "surge.csv")]
-    result = fit(vehicle, logs, "drag.cd,thrusters.*.dbeta",
-                 settings=Settings(dt=0.005, free_initial=("body",)))
+    result = fit(vehicle, logs, "drag.cd,thrusters.*.dbeta")  # robust defaults
+    print(result.converged, result.misfit)
     for e in result.estimates:
         print(e.name, e.value, e.std_error, e.identifiable)
 
