@@ -248,7 +248,7 @@ def _covariance(A: np.ndarray) -> np.ndarray:
 
     Scaled to unit diagonal first (the correlation form, whose conditioning is what matters),
     then inverted by eigen-decomposition; eigenvalues below 1e-13 of the largest count as 0,
-    and variance along them as infinite for every parameter that has a component there.
+    and variance along them as infinite for every parameter with a share of 1% or more there.
     """
     n = A.shape[0]
     d = np.sqrt(np.maximum(np.diag(A), 0.0))
@@ -263,7 +263,10 @@ def _covariance(A: np.ndarray) -> np.ndarray:
     Ci = (V[:, good] / lam[good]) @ V[:, good].T
     C = Ci / np.outer(d[ok], d[ok])
     bad_dirs = V[:, ~good]
-    inf_par = np.any(np.abs(bad_dirs) > 1e-6, axis=1) if bad_dirs.size else np.zeros(ok.sum(), bool)
+    # A parameter with a real share (1% of its length or more) in an unconstrained direction
+    # has infinite variance; eigenvector leakage of rounding size does not make it so.
+    inf_par = (np.sum(bad_dirs**2, axis=1) > 1e-4 if bad_dirs.size
+               else np.zeros(ok.sum(), bool))
     C = C.copy()
     C[inf_par, :] = np.nan
     C[:, inf_par] = np.nan
@@ -300,6 +303,7 @@ class ChannelCheck:
 # Convergence in the statistical sense: the residuals are noise-weighted, so the cost is half a
 # chi-square, and a fall of less than 1e-3 over 5 iterations leaves nothing the data can tell.
 STALL = 1e-3
+SD_FINAL = 3.0  # the whole-log fit's prior width in the fitted variables (see _local_fit)
 
 
 class _Evaluator:
@@ -374,12 +378,21 @@ def _continuation(problem, sigma, z, horizons, say, time_limit):
 
 
 def _local_fit(problem, sigma, z, say, *, optimizer, max_iterations, time_limit, gradient,
-               horizons):
-    """Continuation over the horizon (when the logs are long enough), then the whole logs."""
+               horizons, centre=None):
+    """Continuation over the horizon (when the logs are long enough), then the whole logs.
+
+    The whole-log fit keeps a very weak prior around ``centre`` (the start): SD_FINAL in the
+    fitted variables, a factor 20 for log-transformed values. A coefficient the logs see
+    (relative standard error 2%: information 2,500 per unit) moves by 1e-5 of its standard
+    error for it; one they barely see (the duct of a thruster that never runs) stays
+    plausible instead of running off to where the simulation turns stiff and the statistics
+    degenerate. Standard errors are the data's alone (no prior).
+    """
     t0 = time.perf_counter()
     if horizons and optimizer == "lm":
         z = _continuation(problem, sigma, z, horizons, say, time_limit)
-    ev = _Evaluator(problem, problem.weights(sigma))
+    prior = None if centre is None else (np.asarray(centre, np.float64), SD_FINAL)
+    ev = _Evaluator(problem, problem.weights(sigma), prior)
     left = max(time_limit - (time.perf_counter() - t0), 1.0)
     if optimizer == "lm":
         res = levenberg_marquardt(ev.residual, ev.linearize, z, max_iterations=max_iterations,
@@ -585,11 +598,14 @@ def fit(
     horizons = _horizons(logs) if continuation else []
     deadline = t_start + time_limit
 
+    centre = z[:P].copy()
+
     def fit_one(z_start, sig):
         return _local_fit(problem, sig, z_start, say, optimizer=optimizer,
                           max_iterations=max_iterations,
                           time_limit=max(deadline - time.perf_counter(), 1.0),
-                          gradient=gradient, horizons=horizons)
+                          gradient=gradient, horizons=horizons,
+                          centre=centre if optimizer == "lm" else None)
 
     def at_noise(res, sig):
         aux = problem.linearize(res.x, problem.weights(sig))[4]
