@@ -381,7 +381,8 @@ def _local_fit(problem, sigma, z, say, *, optimizer, max_iterations, time_limit,
                horizons, centre=None):
     """Continuation over the horizon (when the logs are long enough), then the whole logs.
 
-    The whole-log fit keeps a very weak prior around ``centre`` (the start): SD_FINAL in the
+    The whole-log fit keeps a very weak prior around ``centre`` (the file's values, whatever
+    the start, so the answer does not depend on it): SD_FINAL in the
     fitted variables, a factor 20 for log-transformed values. A coefficient the logs see
     (relative standard error 2%: information 2,500 per unit) moves by 1e-5 of its standard
     error for it; one they barely see (the duct of a thruster that never runs) stays
@@ -598,7 +599,7 @@ def fit(
     horizons = _horizons(logs) if continuation else []
     deadline = t_start + time_limit
 
-    centre = z[:P].copy()
+    centre = space.theta0()  # the vehicle file's values, whatever the start
 
     def fit_one(z_start, sig):
         return _local_fit(problem, sig, z_start, say, optimizer=optimizer,
