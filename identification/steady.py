@@ -253,11 +253,15 @@ class SteadyModel:
         """(omega, supply current, thrust) at each point."""
         if self.name == "yoerger":
             return _yoerger(values, template, pwm, supply)
-        th = self.thruster(values, template)
-        V = esc.motor_voltage(pwm, supply, th)
-        Ua, Om = thr.steady_state(th, rho, V, inflow)
-        T, _ = thr.propeller_forces(Ua, Om, thr.coefficients(th, rho))
-        return Om, esc.supply_current(pwm, thr.motor_current(V, Om, th), th), T
+        return _healey_point(self.thruster(values, template), rho, pwm, supply, inflow)
+
+
+def _healey_point(th: Thruster, rho, pwm, supply, inflow):
+    """(omega, supply current, thrust) of a Healey thruster with an ESC at steady state."""
+    V = esc.motor_voltage(pwm, supply, th)
+    Ua, Om = thr.steady_state(th, rho, V, inflow)
+    T, _ = thr.propeller_forces(Ua, Om, thr.coefficients(th, rho))
+    return Om, esc.supply_current(pwm, thr.motor_current(V, Om, th), th), T
 
 
 def _yoerger(v, template, pwm, supply):
@@ -403,8 +407,8 @@ def fit_steady(points: Sequence[BenchPoints], model: str = "healey-asym",
     template = dataclasses.replace(template, esc_deadband=jnp.asarray(deadband_from_data(points)))
     pts = concat(points)
     sigma = sigma or channel_sigmas(pts, floor)
-    residual = jax.jit(_residual_fn(m, template, rho, pts, sigma))
-    jac = jax.jit(jax.jacfwd(_residual_fn(m, template, rho, pts, sigma)))
+    fn = _residual_fn(m, template, rho, pts, sigma)
+    residual, jac = jax.jit(fn), jax.jit(jax.jacfwd(fn))
 
     def res(z):
         r = residual(jnp.asarray(z))
@@ -460,12 +464,9 @@ def predict(th: Thruster, rho, pwm, supply, inflow=0.0) -> dict:
     if not th.has_esc:
         raise UserError(f"thruster {th.name!r} has no ESC keys (esc_deadband, ...): it takes "
                         "voltages, not commands")
-    pwm = jnp.asarray(pwm, jnp.float64)
-    V = esc.motor_voltage(pwm, jnp.asarray(supply, jnp.float64), th)
-    Ua, Om = thr.steady_state(th, rho, V, inflow)
-    T, _ = thr.propeller_forces(Ua, Om, thr.coefficients(th, rho))
-    cur = esc.supply_current(pwm, thr.motor_current(V, Om, th), th)
-    return {"omega": np.asarray(Om), "current": np.asarray(cur), "thrust": np.asarray(T)}
+    om, cur, T = _healey_point(th, rho, jnp.asarray(pwm, jnp.float64),
+                               jnp.asarray(supply, jnp.float64), inflow)
+    return {"omega": np.asarray(om), "current": np.asarray(cur), "thrust": np.asarray(T)}
 
 
 def heldout(points: Sequence[BenchPoints], model: str = "healey-asym", **kw) -> list:

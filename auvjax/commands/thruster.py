@@ -56,8 +56,6 @@ def register(sub) -> None:
 
 
 def _comments(fit) -> dict:
-    from identification.steady import MODELS  # noqa: F401
-
     name = fit.thruster.name
     notes = {}
     for e in fit.estimates:
