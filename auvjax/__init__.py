@@ -29,6 +29,7 @@ from auvjax.integrate import (
     SimulationError,
     Status,
     Trajectory,
+    imex_step,
     rk4_step,
     rollout,
     simulate,
@@ -38,6 +39,7 @@ from auvjax.integrate import (
 from auvjax.postprocess import outputs, summary
 from auvjax.scenarios import BUILTIN as BUILTIN_SCENARIOS
 from auvjax.scenarios import Scenario, ScenarioError, get_scenario, load_scenario
+from auvjax.stepsize import StepChoice, StepError, choose_step
 from auvjax.vehicle import (
     Vehicle,
     VehicleError,
@@ -62,7 +64,11 @@ __all__ = [
     "SimulationError",
     "Status",
     "Trajectory",
+    "imex_step",
     "rk4_step",
+    "choose_step",
+    "StepChoice",
+    "StepError",
     "rollout",
     "simulate",
     "stage_voltages",

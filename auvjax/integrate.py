@@ -1,7 +1,10 @@
 """Fixed-step RK4 integration of the model on ``lax.scan``.
 
 The integrator knows nothing of vehicles: :func:`rk4_step` takes any ``f(y, u, *args)`` with the
-inputs u at the start, middle and end of the step. The model meets it in :func:`step` and
+inputs u at the start, middle and end of the step; :func:`imex_step` (ARK4(3)6L[2]SA) treats the
+trailing part of the state implicitly, for the model the thrusters' stiff Ua and Omega
+(``method="imex"`` of :func:`rollout` and :func:`simulate`; :mod:`auvjax.stepsize` picks the
+step). The model meets it in :func:`step` and
 :func:`rollout`, which take the state with optional trailing batch axes (batch-last), and in
 :func:`simulate`, the checked entry point that raises :class:`SimulationError` instead of
 returning a non-finite trajectory.
@@ -25,7 +28,9 @@ from auvjax.vehicle import Vehicle
 
 __all__ = [
     "rk4_step",
+    "imex_step",
     "rk4_rollout",
+    "model_step",
     "RK4_B",
     "RK4_C",
     "step",
@@ -63,8 +68,138 @@ def rk4_step(f, y, dt, u0, uh, u1, *args):
     return y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
+# ARK4(3)6L[2]SA (Kennedy & Carpenter 2003, Appl. Numer. Math. 44, table 5 and 6): a fourth-
+# order additive Runge-Kutta pair, explicit (ERK) for the vehicle, an L-stable, stiffly accurate
+# ESDIRK (diagonal 1/4) for the thruster states; both share c and b.
+ARK_C = (0.0, 1.0 / 2.0, 83.0 / 250.0, 31.0 / 50.0, 17.0 / 20.0, 1.0)
+ARK_B = (82889.0 / 524892.0, 0.0, 15625.0 / 83664.0, 69875.0 / 102672.0, -2260.0 / 8211.0, 0.25)
+ARK_AE = (
+    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+    (0.5, 0.0, 0.0, 0.0, 0.0, 0.0),
+    (13861.0 / 62500.0, 6889.0 / 62500.0, 0.0, 0.0, 0.0, 0.0),
+    (-116923316275.0 / 2393684061468.0, -2731218467317.0 / 15368042101831.0,
+     9408046702089.0 / 11113171139209.0, 0.0, 0.0, 0.0),
+    (-451086348788.0 / 2902428689909.0, -2682348792572.0 / 7519795681897.0,
+     12662868775082.0 / 11960479115383.0, 3355817975965.0 / 11060851509271.0, 0.0, 0.0),
+    (647845179188.0 / 3216320057751.0, 73281519250.0 / 8382639484533.0,
+     552539513391.0 / 3454668386233.0, 3354512671639.0 / 8306763924573.0, 4040.0 / 17871.0, 0.0),
+)
+ARK_AI = (
+    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+    (0.25, 0.25, 0.0, 0.0, 0.0, 0.0),
+    (8611.0 / 62500.0, -1743.0 / 31250.0, 0.25, 0.0, 0.0, 0.0),
+    (5012029.0 / 34652500.0, -654441.0 / 2922500.0, 174375.0 / 388108.0, 0.25, 0.0, 0.0),
+    (15267082809.0 / 155376265600.0, -71443401.0 / 120774400.0, 730878875.0 / 902184768.0,
+     2285395.0 / 8070912.0, 0.25, 0.0),
+    ARK_B,
+)
+
+
+def _input_at(c, u0, uh, u1):
+    """Input at the fraction c of a step, linear between its start, middle and end values (exact
+    for a piecewise-linear profile whose breakpoints fall on them)."""
+    lo = u0 + (2.0 * c) * (uh - u0)
+    hi = uh + (2.0 * c - 1.0) * (u1 - uh)
+    return jnp.where(c <= 0.5, lo, hi)
+
+
+def imex_step(f, solve, y, dt, u0, uh, u1, *args, n_explicit: int, stage_loop: bool = True):
+    """One step of ARK4(3)6L[2]SA, explicit in y[:n_explicit], implicit in the rest.
+
+    The stage values of the explicit part come from the ERK's rows; those of the implicit part
+    from z_i = y_imp + dt sum_(j<i) a^I_ij k_j + dt a^I_ii g(z_i), solved by ``solve``; the
+    implicit rates enter as (z_i - base_i) / (dt a^I_ii) (no amplified Newton residual); the
+    step's end is y + dt sum_j b_j k_j for both parts (b shared; for the implicit part, the
+    stiffly accurate last stage).
+
+    Args:
+        f: ``f(y, u, *args) -> dy/dt`` (the whole state).
+        solve: ``solve(y_explicit, base, hg, u, *args, z0) -> (dy/dt, z)``: the implicit part
+            z of the stage, z = base + hg g(y_explicit, z) (hg = dt a^I_ii), and f there.
+        y: state at the start of the step; dt: step; u0, uh, u1: inputs at its start, middle
+            and end (inputs at the other stage times linear between them).
+        n_explicit: how many leading elements of y are explicit.
+        stage_loop: the six stages as a ``fori_loop`` (one copy of f and solve to compile) or
+            unrolled.
+    """
+    E = n_explicit
+    dtype = y.dtype
+    C = jnp.asarray(ARK_C, dtype)
+    AE = jnp.asarray(ARK_AE, dtype)
+    AI = jnp.asarray(ARK_AI, dtype)
+    ye, yi = y[:E], y[E:]
+    bshape = y.shape[1:]
+
+    def stage(i, carry):
+        Ke, Ki, z_prev = carry
+        ae = AE[i].reshape((6,) + (1,) * (y.ndim))
+        ai = AI[i].reshape((6,) + (1,) * (y.ndim))
+        ye_i = ye + dt * jnp.sum(ae * Ke, axis=0)
+        base = yi + dt * jnp.sum(ai * Ki, axis=0)
+        hg = dt * AI[i, i]
+        u = _input_at(C[i], u0, uh, u1)
+        k, z = solve(ye_i, base, hg, u, *args, z0=z_prev)  # stage 0: hg = 0, z = base
+        k_imp = jnp.where(hg > 0, (z - base) / jnp.where(hg > 0, hg, 1.0), k[E:])
+        return Ke.at[i].set(k[:E]), Ki.at[i].set(k_imp), z
+
+    if not stage_loop:
+        return _imex_unrolled(f, solve, y, dt, u0, uh, u1, args, E)
+    init = (jnp.zeros((6, E) + bshape, dtype), jnp.zeros((6, y.shape[0] - E) + bshape, dtype), yi)
+    Ke, Ki, _ = jax.lax.fori_loop(0, 6, stage, init)
+    b = jnp.asarray(ARK_B, dtype).reshape((6,) + (1,) * y.ndim)
+    return jnp.concatenate([ye + dt * jnp.sum(b * Ke, axis=0), yi + dt * jnp.sum(b * Ki, axis=0)])
+
+
+def _imex_unrolled(f, solve, y, dt, u0, uh, u1, args, E):
+    """:func:`imex_step` with its stages written out: the coefficients as Python numbers, zero
+    terms skipped, no stage buffers (a batch's step costs a fraction of the looped form's)."""
+    ye, yi = y[:E], y[E:]
+
+    def combine(y0, rows, ks):
+        terms = [a * k for a, k in zip(rows, ks, strict=False) if a != 0.0]
+        return y0 + dt * sum(terms[1:], terms[0]) if terms else y0
+
+    Ke, Ki, z = [], [], yi
+    for i in range(6):
+        c = ARK_C[i]
+        u = u0 if c == 0.0 else uh if c == 0.5 else u1 if c == 1.0 else _input_at(c, u0, uh, u1)
+        ye_i = combine(ye, ARK_AE[i], Ke)
+        base = combine(yi, ARK_AI[i], Ki)
+        if i == 0:
+            k = f(y, u, *args)
+            k_imp = k[E:]
+        else:
+            hg = dt * ARK_AI[i][i]
+            k, z = solve(ye_i, base, hg, u, *args, z0=z)
+            k_imp = (z - base) / hg
+        Ke.append(k[:E])
+        Ki.append(k_imp)
+    return jnp.concatenate([combine(ye, ARK_B, Ke), combine(yi, ARK_B, Ki)])
+
+
 def _model(x, volts, c):
     return dynamics.derivative(x, c, volts)
+
+
+NEWTON_ITERATIONS = 2  # 3 changes no position by more than 1e-12 m on the seed's runs
+
+
+def _thrusters(x_vehicle, base, hg, volts, c, z0):
+    ev, z = dynamics.implicit_stage(x_vehicle, base, hg, volts, c, z0, NEWTON_ITERATIONS)
+    return ev.xdot, z
+
+
+def model_step(method: str = "rk4", stage_loop: bool = True):
+    """The model's step as ``step(x, dt, v0, vh, v1, c)``, c = ``dynamics.coefficients``:
+    ``rk4`` (:func:`rk4_step`) or ``imex`` (:func:`imex_step` with the thrusters implicit);
+    stages looped or unrolled."""
+    if method == "rk4":
+        rk4 = _rk4_stage_loop if stage_loop else rk4_step
+        return lambda x, dt, v0, vh, v1, c: rk4(_model, x, dt, v0, vh, v1, c)
+    if method == "imex":
+        return lambda x, dt, v0, vh, v1, c: imex_step(
+            _model, _thrusters, x, dt, v0, vh, v1, c, n_explicit=st.BODY, stage_loop=stage_loop)
+    raise ValueError(f"method must be 'rk4' or 'imex', got {method!r}")
 
 
 def _coefficient_step(x, dt, v0, vh, v1, c):
@@ -191,8 +326,14 @@ def rk4_rollout(
     theta_limit_deg: float = THETA_LIMIT_DEG,
     checkpoint: bool | str = True,
     stage_loop: bool | None = None,
+    method: str = "rk4",
+    solve=None,
+    n_explicit: int | None = None,
 ):
     """Fixed-step RK4 of dx/dt = f(x, u, *args) over N = len(u_half) steps, every k-th state kept.
+
+    With ``method="imex"`` the step is :func:`imex_step` instead (``solve`` and ``n_explicit``
+    as it takes them): the same inputs, the same outputs.
 
     Generic (it knows nothing of vehicles) and traceable: no host checks, differentiable in
     every argument. After a step whose state is non-finite (or, with ``theta_index``, whose
@@ -237,7 +378,15 @@ def rk4_rollout(
     batch = x0.shape[1:]
     if stage_loop is None:
         stage_loop = x0.ndim == 1
-    rk4 = _rk4_stage_loop if stage_loop else rk4_step
+    if method == "rk4":
+        rk4 = _rk4_stage_loop if stage_loop else rk4_step
+    elif method == "imex":
+        if solve is None or n_explicit is None:
+            raise ValueError("method 'imex' needs solve and n_explicit")
+        rk4 = lambda f, x, dt, u0, uh, u1, *a: imex_step(
+            f, solve, x, dt, u0, uh, u1, *a, n_explicit=n_explicit, stage_loop=stage_loop)
+    else:
+        raise ValueError(f"method must be 'rk4' or 'imex', got {method!r}")
 
     def one(carry, u):
         x, code, fail_step, i = carry
@@ -284,6 +433,7 @@ def rollout(
     theta_limit_deg: float = THETA_LIMIT_DEG,
     checkpoint: bool | str = True,
     stage_loop: bool | None = None,
+    method: str = "rk4",
 ):
     """Integrate the vehicle model over N = len(v_half) RK4 steps, every k-th state kept.
 
@@ -298,6 +448,9 @@ def rollout(
         dt: step [s].
         steps_per_output: k; N must be a multiple of k.
         theta_limit_deg, checkpoint, stage_loop: see :func:`rk4_rollout`.
+        method: ``"rk4"`` (classic RK4, the seed's) or ``"imex"`` (ARK4(3)6L[2]SA, explicit in
+            the vehicle's 12 states and implicit in the thrusters' Ua, Omega: stable at steps
+            where RK4 is not; :func:`imex_step`).
 
     Returns:
         (xs, status): xs of shape (N / k + 1, 12 + 2n, *batch) including x0.
@@ -306,13 +459,15 @@ def rollout(
     return rk4_rollout(
         _model, (dynamics.coefficients(vehicle),), x0, v_full, v_half, dt, steps_per_output,
         theta_index=theta, theta_limit_deg=theta_limit_deg, checkpoint=checkpoint,
-        stage_loop=stage_loop,
+        stage_loop=stage_loop, method=method, solve=_thrusters, n_explicit=st.BODY,
     )
 
 
-@partial(jax.jit, static_argnames=("steps_per_output", "theta_limit_deg"))
-def _simulate_jit(vehicle, x0, v_full, v_half, dt, steps_per_output, theta_limit_deg):
-    return rollout(vehicle, x0, v_full, v_half, dt, steps_per_output, theta_limit_deg)
+@partial(jax.jit, static_argnames=("steps_per_output", "theta_limit_deg", "method"))
+def _simulate_jit(vehicle, x0, v_full, v_half, dt, steps_per_output, theta_limit_deg,
+                  method="rk4"):
+    return rollout(vehicle, x0, v_full, v_half, dt, steps_per_output, theta_limit_deg,
+                   method=method)
 
 
 def _host_stage_voltages(inputs: VoltageProfile, dt: float, n_steps: int, dtype):
@@ -337,6 +492,7 @@ def simulate(
     output_dt: float | None = None,
     x0=None,
     theta_limit_deg: float = THETA_LIMIT_DEG,
+    method: str = "rk4",
 ) -> Trajectory:
     """Simulate a manoeuvre with fixed-step RK4 (jit-compiled; reused across calls).
 
@@ -347,6 +503,8 @@ def simulate(
             states (default dt), a whole multiple of dt.
         x0: initial state (12 + 2n,), default the rest state.
         theta_limit_deg: |theta| treated as the Euler-angle singularity.
+        method: ``rk4`` or ``imex`` (:func:`rollout`); :func:`auvjax.stepsize.choose_step`
+            finds the step for an accuracy target.
 
     Returns:
         The :class:`Trajectory` at t = 0, output_dt, ..., duration.
@@ -373,8 +531,10 @@ def simulate(
     if abs(float(x0[st.ANGLES][1])) >= math.radians(theta_limit_deg):
         raise InputError(f"initial pitch is at or beyond the {theta_limit_deg:g} deg limit")
     v_full, v_half = _host_stage_voltages(inputs, dt, k * n_out, dtype)
+    if method not in ("rk4", "imex"):
+        raise InputError(f"method must be 'rk4' or 'imex', got {method!r}")
     xs, status = _simulate_jit(
-        vehicle, x0, v_full, v_half, jnp.asarray(dt, dtype), k, float(theta_limit_deg)
+        vehicle, x0, v_full, v_half, jnp.asarray(dt, dtype), k, float(theta_limit_deg), method
     )
     volts = v_full[::k]
     code = int(status.code)

@@ -4,7 +4,7 @@ A scenario file::
 
     name = "zigzag"            # optional
     duration = 40.0            # [s]
-    dt = 0.001                 # RK4 step [s], optional (default 0.001)
+    dt = 0.001                 # step [s], optional (default: the command's --dt auto)
     output_dt = 0.01           # interval of the written log [s], optional (default 0.01)
 
     [voltages]                 # (t [s], V [V]) breakpoints, linear in between, held after
@@ -63,8 +63,11 @@ class Scenario:
         name: label.
         duration: [s].
         voltages: {thruster number (1-based): ((t, V), ...)}.
-        dt: RK4 step [s].
+        dt: step [s].
         output_dt: interval of the returned/written trajectory [s].
+        dt_given: whether the file (or ``with_times``) set dt; if not, the commands choose it
+            (``--dt auto``, :mod:`auvjax.stepsize`).
+        method: the integrator, ``rk4`` or ``imex`` (:func:`auvjax.integrate.rollout`).
         initial: {state element name: value}; the rest is 0.
         description: what the seed reports for it (builtins) or free text.
     """
@@ -78,6 +81,8 @@ class Scenario:
     description: str = ""
     commands: Mapping[int, tuple[tuple[float, float], ...]] = field(default_factory=dict)
     supply: float | None = None
+    dt_given: bool = False
+    method: str = "rk4"
 
     def with_times(self, duration: float | None = None, dt: float | None = None,
                    output_dt: float | None = None) -> Scenario:
@@ -87,6 +92,7 @@ class Scenario:
             duration=self.duration if duration is None else float(duration),
             dt=self.dt if dt is None else float(dt),
             output_dt=self.output_dt if output_dt is None else float(output_dt),
+            dt_given=self.dt_given or dt is not None,
         )
 
     def check_times(self, source: str | None = None) -> tuple[int, int]:
@@ -104,12 +110,12 @@ class Scenario:
         for name, value in (("duration", d), ("dt", dt), ("output_dt", out)):
             if not (math.isfinite(value) and value > 0):
                 raise ScenarioError(f"{where}: {name} must be a positive number, got {value!r}")
-        if dt > d:
-            raise ScenarioError(f"{where}: dt = {dt:g} s is longer than the duration {d:g} s")
         if out > d:
             raise ScenarioError(
                 f"{where}: output_dt = {out:g} s is longer than the duration {d:g} s"
             )
+        if dt > d:
+            raise ScenarioError(f"{where}: dt = {dt:g} s is longer than the duration {d:g} s")
         if dt > out:
             raise ScenarioError(
                 f"{where}: dt = {dt:g} s is longer than the output interval output_dt = {out:g} s"
@@ -327,6 +333,7 @@ def load_scenario(path: str | os.PathLike, vehicle: Vehicle) -> Scenario:
         str(data.get("description", "")),
         commands,
         supply,
+        dt_given="dt" in data,
     )
     sc.check(vehicle, where)
     if abs(sc.initial.get("theta", 0.0)) >= math.radians(89.0):

@@ -764,7 +764,7 @@ def _announce(problem, logs, settings, optimizer, say):
     say(f"fit: {len(logs)} log(s) ({', '.join(log.name for log in logs)}), "
         f"{problem.n_measurements} samples of {len(problem.channel_names)} channels; {P} free "
         f"parameter(s)" + (f" + {E} free state entries" if E else "")
-        + f"; {optimizer.upper()}; dt = {settings.dt:g} s"
+        + f"; {optimizer.upper()}; dt = {settings.dt:g} s ({settings.method})"
         + ("" if settings.segment is None else f", shooting segments of {settings.segment:g} s"))
     fi = problem.settings.free_initial
     if fi and any(g.model.kind == "free" for g in g0):

@@ -102,6 +102,8 @@ class Settings:
         max_stride_time: longest interval between kept states [s] (plots use them).
         stage_loop: RK4's stages as a loop (much less to compile) or unrolled; the same
             method (:func:`auvjax.integrate.rk4_rollout`).
+        method: the free-swimming logs' integrator, ``rk4`` or ``imex``
+            (:func:`auvjax.integrate.rollout`; bench logs always RK4).
     """
 
     dt: float = 2e-3
@@ -114,6 +116,7 @@ class Settings:
     checkpoint: bool = True
     max_stride_time: float = 0.02
     stage_loop: bool = True
+    method: str = "rk4"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -182,9 +185,10 @@ class FreeModel:
     def input_profile(self, log: Log):
         return log.voltage_profile(self.n)
 
-    def rollout(self, vehicle, x0, u_full, u_half, dt, k, checkpoint, stage_loop=True):
+    def rollout(self, vehicle, x0, u_full, u_half, dt, k, checkpoint, stage_loop=True,
+                method="rk4"):
         return integrate.rollout(vehicle, x0, u_full, u_half, dt, k, checkpoint=checkpoint,
-                                 stage_loop=stage_loop)
+                                 stage_loop=stage_loop, method=method)
 
     def channels(self, vehicle: Vehicle, xs, u, names) -> jax.Array:
         """Channel values (C, T) from states xs (T, S) and inputs u (T, n)."""
@@ -274,7 +278,8 @@ class BenchModel:
     def input_profile(self, log: Log):
         return log.bench_inputs()
 
-    def rollout(self, vehicle, x0, u_full, u_half, dt, k, checkpoint, stage_loop=True):
+    def rollout(self, vehicle, x0, u_full, u_half, dt, k, checkpoint, stage_loop=True,
+                method="rk4"):  # the bench model is integrated by RK4 whatever method says
         return bench.bench_rollout(vehicle, self.thrusters, x0, u_full, u_half, dt, k,
                                    checkpoint=checkpoint, stage_loop=stage_loop)
 
@@ -812,7 +817,8 @@ class Problem:
         def body(x_carry, p):
             x_start = jnp.where(p["reset"], X0[p["src"]], x_carry)
             xs, status = model.rollout(vehicle, x_start, p["u_full"], p["u_half"], dt, k,
-                                       checkpoint, self.settings.stage_loop)
+                                       checkpoint, self.settings.stage_loop,
+                                       self.settings.method)
             Y = model.channels(vehicle, xs, p["u_full"][::k], names)  # (C, n_kept)
             vals = Y[p["row_ch"][:, None], p["row_idx"]]  # (R, 4)
             yhat = jnp.sum(vals * p["row_w"], axis=1)

@@ -52,8 +52,27 @@ def test_log_matches_the_library(tmp_path, auviking):
     assert main(["simulate", "auviking", "--scenario", "dive", "--duration", "1", "--output-dt",
                  "0.1", "--out", str(path), "--quiet"]) == 0
     sc = BUILTIN_SCENARIOS["dive"]
+    meta, header, data = read_log(path)
+    # no --dt: the command chose the step (and the IMEX method) and says so in the header
+    assert meta["dt_choice"] == "auto" and meta["method"] == "imex"
+    assert float(meta["dt_error_pos"]) <= 1e-3 and float(meta["dt_error_ang"]) <= 1e-4
+    dt = float(meta["dt"])
+    ref = outputs(auviking, simulate(auviking, sc.profile(auviking), 1.0, dt, 0.1,
+                                     method="imex"))
+    for i, h in enumerate(header):
+        np.testing.assert_allclose(data[:, i], ref[h], rtol=1e-11, atol=1e-12, err_msg=h)
+
+
+def test_fixed_dt_is_rk4_as_given(tmp_path, auviking):
+    from auvjax import BUILTIN_SCENARIOS, outputs, simulate
+
+    path = tmp_path / "d.csv"
+    assert main(["simulate", "auviking", "--scenario", "dive", "--duration", "1", "--output-dt",
+                 "0.1", "--dt", "0.001", "--out", str(path), "--quiet"]) == 0
+    meta, header, data = read_log(path)
+    assert meta["dt"] == "0.001" and meta["method"] == "rk4" and "dt_choice" not in meta
+    sc = BUILTIN_SCENARIOS["dive"]
     ref = outputs(auviking, simulate(auviking, sc.profile(auviking), 1.0, 1e-3, 0.1))
-    _, header, data = read_log(path)
     for i, h in enumerate(header):
         np.testing.assert_allclose(data[:, i], ref[h], rtol=1e-11, atol=1e-12, err_msg=h)
 

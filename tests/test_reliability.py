@@ -355,7 +355,7 @@ def test_sizes_are_estimated_and_refused_up_front(tmp_path, capsys, no_compute, 
     one_line_error(capsys, "--vary: 100,000,000,000 variants", "of memory")
     # A big grid that fits in memory but takes hours: refused with the estimate unless --yes.
     argv = ["sweep", "--vary", "body.mass=30:34:1000", "--vary", "drag.cd[0]=1:2:1000",
-            "--out", str(tmp_path / "s.csv"), "--devices", "1"]
+            "--out", str(tmp_path / "s.csv"), "--devices", "1", "--dt", "0.001"]
     assert main(argv) == 2
     one_line_error(capsys, "--vary: 1,000,000 variants x 30,000 RK4 steps", " h ", "--yes")
 

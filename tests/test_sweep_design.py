@@ -145,6 +145,8 @@ def test_optimize_cli_writes_vehicle_and_plot(height_problem, tmp_path, capsys):
             "rise=1",
             "--grid",
             "21",
+            "--dt",  # the library's step (FAST has none: the command would choose one)
+            "0.001",
             "--out",
             str(toml),
             "--plot",

@@ -25,6 +25,8 @@ SWEEP = [
     "surge",
     "--duration",
     "2",
+    "--dt",  # the step of the killed library run (a chosen one would differ)
+    "0.001",
     "--chunk",
     "8",
     "--vary",

@@ -91,9 +91,27 @@ def _positive(text: str) -> float:
     return value
 
 
+def step_argument(text: str):
+    """``--dt``: ``auto`` or a positive step [s]."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    return _positive(text)
+
+
+def add_tol_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--tol", metavar="POS[,ANG]",
+        help="accuracy target of --dt auto: largest error of the CG's position [m] and of the "
+        "angles [rad] over the run (default 1e-3,1e-4)")
+
+
 def add_time_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=_positive, help="override the scenario's duration [s]")
-    p.add_argument("--dt", type=_positive, help="override the RK4 step [s] (default 0.001)")
+    p.add_argument(
+        "--dt", type=step_argument,
+        help="the step [s], or auto: the largest that meets --tol on this run, printed and "
+        "written to the output (default: the scenario file's dt if it has one, else auto)")
+    add_tol_argument(p)
     p.add_argument(
         "--output-dt", type=_positive, help="override the output interval [s] (default 0.01)"
     )
@@ -167,11 +185,20 @@ def warn(message: str) -> None:
 def scenario_with_overrides(args: argparse.Namespace, vehicle: Vehicle):
     """The ``--scenario`` with ``--duration``, ``--dt`` and ``--output-dt`` applied, its times
     checked (naming the file and the options) and implausible voltages warned about."""
+    import dataclasses
+
     from auvjax.scenarios import get_scenario
 
+    fixed = args.dt if isinstance(args.dt, float) else None
     scenario = get_scenario(args.scenario, vehicle).with_times(
-        args.duration, args.dt, args.output_dt
+        args.duration, fixed, args.output_dt
     )
+    if args.dt == "auto":
+        scenario = dataclasses.replace(scenario, dt_given=False)
+    if not scenario.dt_given:  # the largest step auto may take, for the checks; chosen later
+        from auvjax.stepsize import ladder
+
+        scenario = dataclasses.replace(scenario, dt=ladder(scenario.output_dt)[0])
     scenario.check_times(scenario_source(args))
     for message in scenario.warnings(scenario_source(args, times=False), VOLTAGE_WARNING_V):
         warn(message)
@@ -187,7 +214,7 @@ def scenario_source(args: argparse.Namespace, times: bool = True) -> str:
     opts = [
         f"--{flag} {getattr(args, attr):g}"
         for flag, attr in (("duration", "duration"), ("dt", "dt"), ("output-dt", "output_dt"))
-        if times and getattr(args, attr, None) is not None
+        if times and isinstance(getattr(args, attr, None), float)
     ]
     return where + (f" (with {' '.join(opts)})" if opts else "")
 
@@ -367,6 +394,38 @@ def sweep_cost(
     nbytes = n_variants * per_variant + chunk + steps * 8 * (6 + 6 * n_thrusters)
     per = VARIANT_STEP_S if platform == "cpu" else ACCELERATOR_VARIANT_STEP_S
     return n_variants * steps * per / max(n_devices, 1), float(nbytes)
+
+
+def choose_step(args: argparse.Namespace, scenario, vehicle: Vehicle, method: str,
+                variants=None, quiet: bool = False):
+    """The scenario with its step set: as given, or (``--dt auto`` or none given) the largest
+    step meeting ``--tol`` on the run (or on ``variants`` = (batch-last vehicle, B): a few
+    representative variants), printed. Returns (scenario, StepChoice or None)."""
+    import dataclasses
+
+    import numpy as np
+
+    from auvjax import stepsize
+
+    if scenario.dt_given:
+        return scenario, None
+    tol = stepsize.parse_tol(getattr(args, "tol", None))
+    runs, n_runs = (vehicle, 1) if variants is None else variants
+    profile = scenario.profile(vehicle)
+    x0 = np.asarray(scenario.initial_state(vehicle, np.float64), np.float64)
+    say = None if quiet else (lambda line: print(line, flush=True))
+    if say:
+        say(f"choosing the step for {scenario_source(args, times=False)} ({method}, "
+            f"{n_runs} run{'s' if n_runs > 1 else ''} probed):")
+    try:
+        choice = stepsize.choose_step(
+            runs, [profile] * n_runs, scenario.duration, np.repeat(x0[:, None], n_runs, 1),
+            scenario.output_dt, tol=tol, method=method, say=say)
+    except stepsize.StepError as exc:
+        raise UserError(f"{scenario_source(args)}: {exc}") from None
+    if say:
+        say(f"  {choice.describe()}")
+    return dataclasses.replace(scenario, dt=choice.dt, method=method, dt_given=True), choice
 
 
 def check_run(

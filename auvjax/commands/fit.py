@@ -148,9 +148,10 @@ def register(sub) -> None:
         default="forward",
         help="BFGS gradient: forward mode J^T r (default) or reverse mode",
     )
-    p.add_argument("--dt", type=float, default=2e-3,
-                   help="RK4 step of the fit [s] (default 0.002; choose it to divide the "
-                   "sample interval so that samples read the simulation exactly)")
+    p.add_argument("--dt", default="auto",
+                   help="the fit's step [s] (RK4), or auto (default): the largest IMEX step "
+                   "that meets --tol on the logs' inputs, dividing their sample interval")
+    common.add_tol_argument(p)
     p.add_argument(
         "--interpolation",
         choices=("cubic", "linear"),
@@ -244,8 +245,18 @@ def run(args: argparse.Namespace) -> int:
 
     compile_loops_as_kernels()
     t_start = time.perf_counter()
+    if str(args.dt).strip().lower() == "auto":
+        args.dt = "auto"
+    else:
+        try:
+            args.dt = float(args.dt)
+        except ValueError:
+            raise UserError(f"--dt must be a positive number of seconds or auto, got "
+                            f"{args.dt!r}") from None
     for name in ("dt", "piece", "initial_window"):
         v = getattr(args, name)
+        if v == "auto" and name == "dt":
+            continue
         if not (math.isfinite(v) and v > 0):
             raise UserError(f"--{name.replace('_', '-')} must be a positive number, got {v!r}")
     if args.segment is not None and not (math.isfinite(args.segment) and args.segment > 0):
@@ -278,16 +289,30 @@ def run(args: argparse.Namespace) -> int:
     space = ParameterSpace(vehicle, args.free, tie=args.tie, bounds=bounds, transforms=transforms)
     check_start(vehicle, space, start)
     check_data(args, logs, space, elements, noise, vehicle.n_thrusters)
+    common.enable_compilation_cache()
+    say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
+    method = "rk4"
+    if args.dt == "auto":
+        from auvjax.stepsize import StepError, parse_tol
+        from identification.steps import choose_fit_step
+
+        try:
+            args.dt, method, _ = choose_fit_step(vehicle, logs, parse_tol(args.tol), say)
+        except StepError as exc:
+            raise UserError(f"{', '.join(str(p) for p in args.logs)}: {exc}") from None
+        n_samples = sum(int(np.count_nonzero(~np.isnan(y))) for log in logs
+                        for y in log.channels.values())
+        n_free = space.n + sum(len(elements) for log in logs if log.mode == "free")
+        check_memory(args, logs, n_free, n_samples, vehicle.n_thrusters)
     settings = Settings(
         dt=args.dt,
+        method=method,
         interpolation=args.interpolation,
         piece=args.piece,
         segment=args.segment,
         free_initial=free_initial,
         initial_window=args.initial_window,
     )
-    common.enable_compilation_cache()
-    say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
     result = fit(
         vehicle,
         logs,
@@ -438,9 +463,14 @@ def check_data(args: argparse.Namespace, logs, space, elements, noise, n_thruste
                 f"differences of evenly spaced samples, too few to estimate its noise (at least "
                 f"{MIN_NOISE_DIFFERENCES}); give --noise {c}=STD or a longer log"
             )
-    # Memory: the states of every RK4 step with one tangent per free value, the Jacobian.
+    if isinstance(args.dt, float):  # --dt auto: checked once the step is chosen
+        check_memory(args, logs, n_free, n_samples, n_thrusters)
+
+
+def check_memory(args, logs, n_free: int, n_samples: int, n_thrusters: int) -> None:
+    """Memory: the states of every step with one tangent per free value, the Jacobian."""
     steps = sum(math.ceil(log.duration / args.dt) for log in logs)
     n_state = 12 + 2 * n_thrusters
     nbytes = 8.0 * (steps * n_state * (1 + n_free) + 3 * n_samples * n_free)
-    common.check_cost(f"the logs ({steps:,} RK4 steps at --dt {args.dt:g}, {n_free} free "
+    common.check_cost(f"the logs ({steps:,} steps at --dt {args.dt:g}, {n_free} free "
                       "values)", 0.0, nbytes, args.yes)

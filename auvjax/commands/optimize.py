@@ -125,6 +125,12 @@ def run(args: argparse.Namespace) -> int:
                 f"--grid {args.grid!r}: need counts >= 2, one or one per design variable "
                 f"({len(variables)})"
             )
+    common.enable_compilation_cache()
+    # the step: as given, or the largest RK4 step meeting --tol on the starting design (the
+    # size checked first at the largest candidate, then again below at the chosen step)
+    common.check_run(args, scenario, vehicle, tangents=len(variables), repeats=3 * args.maxiter)
+    scenario, _ = common.choose_step(args, scenario, vehicle, "rk4",
+                                     quiet=getattr(args, "quiet", False))
     # One objective and gradient (one tangent per variable) per BFGS evaluation, ~3 per
     # iteration; the grid is a sweep of its points.
     common.check_run(args, scenario, vehicle, tangents=len(variables), repeats=3 * args.maxiter)
@@ -133,7 +139,6 @@ def run(args: argparse.Namespace) -> int:
 
         n_grid = math.prod(counts)
         check_sweep_size(args, scenario, vehicle, n_grid, len(variables), f"--grid {args.grid}")
-    common.enable_compilation_cache()
 
     res = ds.optimize(
         vehicle,

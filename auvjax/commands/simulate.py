@@ -47,15 +47,19 @@ def run(args: argparse.Namespace) -> int:
             ("the scenario file", common.scenario_input(args.scenario)),
         ],
     )
-    common.check_run(args, scenario, vehicle)
     dtype = jnp.float32 if args.float32 else jnp.float64
-    vehicle = vehicle.astype(dtype)
     common.enable_compilation_cache()
+    common.check_run(args, scenario, vehicle)  # with --dt auto: at the largest candidate
+    scenario, choice = common.choose_step(args, scenario, vehicle, "imex", quiet=args.quiet)
+    if choice is not None:
+        common.check_run(args, scenario, vehicle)
+    vehicle = vehicle.astype(dtype)
     profile = scenario.profile(vehicle)
     x0 = scenario.initial_state(vehicle, dtype)
 
     t0 = time.perf_counter()
-    traj = simulate(vehicle, profile, scenario.duration, scenario.dt, scenario.output_dt, x0)
+    traj = simulate(vehicle, profile, scenario.duration, scenario.dt, scenario.output_dt, x0,
+                    method=scenario.method)
     traj.x.block_until_ready()
     t_sim = time.perf_counter() - t0
     out = postprocess.outputs(vehicle, traj)
@@ -75,8 +79,11 @@ def run(args: argparse.Namespace) -> int:
             "mode": "free",
             "scenario": scenario.name,
             "dt": f"{scenario.dt:g}",
+            "method": scenario.method,
             "generator": "auvjax simulate",
         }
+        if choice is not None:
+            meta.update(choice.metadata())
         if args.set:
             meta["overrides"] = " ".join(args.set)
         write_log(args.out, out, meta, postprocess.log_columns(n))
@@ -89,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
         plot_run(out, args.plot, vehicle.thruster_names, title)
     if not args.quiet:
         print(f"{vehicle.name}, scenario {scenario.name}: {scenario.duration:g} s at dt = "
-              f"{scenario.dt:g} s ({round(scenario.duration / scenario.dt)} RK4 steps)")
+              f"{scenario.dt:g} s ({round(scenario.duration / scenario.dt)} {scenario.method} "
+              "steps)")
         print(common.format_summary(s, vehicle.thruster_names))
         print(f"simulate: {t_sim:.3f} s (including any compile); command total "
               f"{time.perf_counter() - t_start:.2f} s after imports")

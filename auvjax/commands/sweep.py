@@ -201,6 +201,12 @@ def run(args: argparse.Namespace) -> int:
     metrics = user_metrics(args.metric)
     vehicle = vehicle.astype(jnp.float32 if args.float32 else jnp.float64)
     common.enable_compilation_cache()
+    scenario, choice = common.choose_step(args, scenario, vehicle, "rk4",
+                                          variants=representatives(vehicle, variants),
+                                          quiet=args.quiet)
+    if choice is not None:  # the size again, at the chosen step
+        check_sweep_size(args, scenario, vehicle, len(variants), len(variants.columns),
+                         "--vary" if args.vary else f"--variants {args.variants}")
 
     res = sw.sweep(
         vehicle,
@@ -237,6 +243,28 @@ def run(args: argparse.Namespace) -> int:
             if getattr(args, what):
                 print(f"wrote {getattr(args, what)}")
     return 0
+
+
+def representatives(vehicle, variants, most: int = 8):
+    """A few variants that span the table (each column's smallest and largest, the first), as
+    (batch-last vehicle, count): ``--dt auto`` chooses the step on them."""
+    import numpy as np
+
+    from auvjax import sweep as sw
+
+    vals = variants.values
+    rows = [0]
+    for j in range(vals.shape[1]):
+        rows += [int(np.argmin(vals[:, j])), int(np.argmax(vals[:, j]))]
+    if vals.shape[1] == 2:  # a 2-D grid: its four corners
+        lo, hi = vals.min(0), vals.max(0)
+        for a in (lo[0], hi[0]):
+            for b in (lo[1], hi[1]):
+                hit = np.flatnonzero((vals[:, 0] == a) & (vals[:, 1] == b))
+                rows += [int(hit[0])] if hit.size else []
+    rows = list(dict.fromkeys(rows))[:most]
+    picked = vals[rows].T
+    return sw._block_vehicle(vehicle, variants.targets, picked), len(rows)
 
 
 def check_sweep_size(args, scenario, vehicle, n_variants: int, n_columns: int, what: str) -> None:

@@ -1,0 +1,242 @@
+"""The step ``--dt auto`` chooses: the largest that meets an accuracy target on the run at hand.
+
+The target is the error of the CG's position [m] and of the Bryant angles [rad] at any time of
+the run, against the exact solution of the model (``DEFAULT_TOL``: 1 mm and 1e-4 rad). The error
+of a step h is estimated by step doubling on the run itself: the run at h and at h/2, sampled
+on a common grid, differ by about 15/16 of the error at h (both methods are fourth order), so
+``error(h) = 16/15 max |x_h - x_(h/2)|``. Candidates are tried from the largest down, halving,
+until one meets the target; one compiled probe program serves every candidate (the steps per
+output and the input stride are traced).
+
+Methods. ``imex`` (:func:`auvjax.integrate.imex_step`: explicit in the vehicle, L-stable
+implicit in the thrusters' Ua, Omega) has no stability limit from the thrusters, so its step is
+set by accuracy alone; it is the choice for single runs (simulate, fit), where a step of it
+costs about what an RK4 step does. ``rk4`` is the cheaper step in a large batch (sweeps and
+design: an IMEX batch step costs ~1.7x and compiles several times longer); its stability limit
+|h lambda| <= 2.785 on the negative real axis, lambda the thrusters' fastest eigenvalue (the
+motor's Omega: eq. 18 with the load torque's slope, -157 1/s at 12 V), is kept with a margin of
+``RK4_MARGIN``: h <= 2.785 / (RK4_MARGIN max |lambda|) over the probed run.
+
+A run whose target cannot be met at any step down to ``DT_FLOOR`` raises :class:`StepError`.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from auvjax import dynamics
+from auvjax import kinematics as kin
+from auvjax import state as st
+from auvjax import thruster as thr
+from auvjax.errors import UserError
+from auvjax.integrate import model_step
+
+__all__ = ["DEFAULT_TOL", "DT_MAX", "DT_FLOOR", "RK4_MARGIN", "StepChoice", "StepError",
+           "choose_step", "ladder", "parse_tol"]
+
+DEFAULT_TOL = (1e-3, 1e-4)  # position [m], angles [rad]
+DT_MAX = 0.05  # [s] largest step tried: inputs are read at its start, middle and end
+DT_FLOOR = 2.5e-4  # [s] smallest step tried (the reference step of issue 15's measurements)
+RK4_MARGIN = 1.5
+RK4_STABILITY = 2.785  # RK4's stability interval on the negative real axis, |h lambda|
+
+
+class StepError(UserError):
+    """No step down to the floor meets the accuracy target."""
+
+
+class StepChoice(NamedTuple):
+    """The chosen step and what it was chosen on."""
+
+    dt: float  # [s]
+    method: str  # "imex" or "rk4"
+    error_pos: float  # estimated largest position error over the run(s) at dt [m]
+    error_ang: float  # estimated largest angle error [rad]
+    tol: tuple  # (position [m], angle [rad]) target
+    stable_dt: float | None  # RK4's stability limit over the run (rk4 only) [s]
+    tried: tuple  # ((dt, error_pos, error_ang), ...) from the largest down
+
+    def describe(self) -> str:
+        text = (f"dt = {self.dt:g} s ({self.method}), chosen for an error below "
+                f"{self.tol[0]:g} m and {self.tol[1]:g} rad: estimated {self.error_pos:.2g} m, "
+                f"{self.error_ang:.2g} rad")
+        if self.stable_dt is not None:
+            text += f"; RK4 stable below {self.stable_dt:.3g} s"
+        return text
+
+    def metadata(self) -> dict[str, str]:
+        return {"dt": f"{self.dt:g}", "method": self.method, "dt_choice": "auto",
+                "dt_error_pos": f"{self.error_pos:.3g}", "dt_error_ang": f"{self.error_ang:.3g}",
+                "dt_tol": f"{self.tol[0]:g},{self.tol[1]:g}"}
+
+
+def parse_tol(text: str | None) -> tuple[float, float]:
+    """``"POS[,ANG]"`` -> (position [m], angle [rad]); None gives :data:`DEFAULT_TOL`."""
+    if text is None:
+        return DEFAULT_TOL
+    parts = [p.strip() for p in str(text).split(",")]
+    if len(parts) not in (1, 2):
+        raise UserError(f"--tol {text!r}: expected POSITION_M[,ANGLE_RAD], e.g. 1e-3,1e-4")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise UserError(f"--tol {text!r}: not a number") from None
+    if not all(math.isfinite(v) and v > 0 for v in vals):
+        raise UserError(f"--tol {text!r}: tolerances must be positive numbers")
+    return (vals[0], vals[1] if len(vals) == 2 else DEFAULT_TOL[1] * vals[0] / DEFAULT_TOL[0])
+
+
+def ladder(interval: float, cap: float = DT_MAX, floor: float = DT_FLOOR) -> list[float]:
+    """Steps tried, largest first: interval / m for the smallest whole m with the step at most
+    ``cap``, then halving down to ``floor`` (each divides ``interval``)."""
+    m = max(1, math.ceil(interval / cap - 1e-9))
+    out = []
+    h = interval / m
+    while h >= floor * (1 - 1e-9):
+        out.append(h)
+        h /= 2.0
+    if not out:
+        raise StepError(f"the interval {interval:g} s is below the smallest step {floor:g} s")
+    return out
+
+
+def _stiffness(x, c, volts):
+    """Largest |eigenvalue| of the thrusters' own 2 x 2 Jacobians (d(Uadot, Omegadot)/d(Ua,
+    Omega) at the state's inflow), per run."""
+    s = st.split(x)
+    t = kin.trig(*kin.rows(s.angles))
+    v = kin.matTvec(kin.rotation(t), kin.rows(s.vel))
+    w = kin.matvec(kin.euler_rate_map_inv(t), kin.rows(s.rates))
+    worst = jnp.zeros(x.shape[1:], x.dtype)
+    for k, tc in enumerate(c.thrusters):
+        U = kin.dot(tc.d, kin.add(v, kin.cross(w, tc.r)))
+        g = lambda Ua, Om: thr.thruster_derivative(Ua, Om, U, volts[k], tc)[:2]  # noqa: B023
+        one, nil = jnp.ones_like(s.Ua[k]), jnp.zeros_like(s.Ua[k])
+        _, (a11, a21) = jax.jvp(g, (s.Ua[k], s.Omega[k]), (one, nil))
+        _, (a12, a22) = jax.jvp(g, (s.Ua[k], s.Omega[k]), (nil, one))
+        half_tr = 0.5 * (a11 + a22)
+        det = a11 * a22 - a12 * a21
+        disc = half_tr * half_tr - det
+        root = jnp.sqrt(jnp.where(disc > 0, disc, 0.0))
+        worst = jnp.maximum(worst, jnp.where(disc > 0, jnp.abs(half_tr) + root,
+                                             jnp.sqrt(jnp.abs(det))))
+    return worst
+
+
+def _volts_at(t, ptimes, pvolts):
+    """Voltages (n, B) at time t of B profiles padded to P samples: ptimes (B, P), pvolts
+    (B, P, n); linear between samples, held beyond the ends (:class:`VoltageProfile`)."""
+    one = lambda tt, vv: jax.vmap(lambda col: jnp.interp(t, tt, col), in_axes=1)(vv)
+    return jax.vmap(one, out_axes=1)(ptimes, pvolts)
+
+
+@partial(jax.jit, static_argnames=("n_out", "method"))
+def _probe(vehicle, x0, ptimes, pvolts, h, k, n_out, method):
+    """Runs (batch-last x0) at step h, k steps per output; returns the pose at each output
+    (n_out + 1, 6, B), whether each run stayed finite, and the largest thruster |eigenvalue|
+    met."""
+    c = dynamics.coefficients(vehicle)
+    one_step = model_step(method)
+    step = lambda x, u0, uh, u1: one_step(x, h, u0, uh, u1, c)
+    at = lambda t: _volts_at(t, ptimes, pvolts)
+
+    def output(carry, o):
+        def inner(i, carry):
+            x, ok, lam = carry
+            t = (o * k + i) * h
+            u0, uh, u1 = at(t), at(t + 0.5 * h), at(t + h)
+            lam = jnp.maximum(lam, _stiffness(x, c, u0))
+            x_new = step(x, u0, uh, u1)
+            good = jnp.all(jnp.isfinite(x_new), axis=0)
+            return jnp.where(good[None], x_new, x), ok & good, lam
+
+        carry = jax.lax.fori_loop(0, k, inner, carry)
+        return carry, carry[0][6:12]
+
+    batch = x0.shape[1:]
+    init = (x0, jnp.ones(batch, bool), jnp.zeros(batch, x0.dtype))
+    (_, ok, lam), poses = jax.lax.scan(output, init, jnp.arange(n_out))
+    return jnp.concatenate([x0[None, 6:12], poses]), ok, lam
+
+
+def _padded(profiles):
+    """Profiles padded to one length: times (B, P), volts (B, P, n)."""
+    P = max(int(np.shape(p.times)[0]) for p in profiles)
+    ts, vs = [], []
+    for p in profiles:
+        t, v = np.asarray(p.times, np.float64), np.asarray(p.volts, np.float64)
+        extra = P - t.size
+        ts.append(np.concatenate([t, t[-1] + 1e3 * np.arange(1, extra + 1)]))
+        vs.append(np.concatenate([v, np.repeat(v[-1:], extra, axis=0)]))
+    return np.stack(ts), np.stack(vs)
+
+
+def choose_step(vehicle, profiles, duration: float, x0s, interval: float, *,
+                tol=DEFAULT_TOL, method: str = "imex", cap: float = DT_MAX,
+                floor: float = DT_FLOOR, masks=None, say=None) -> StepChoice:
+    """The largest step of :func:`ladder` (interval) whose estimated error meets ``tol``.
+
+    Args:
+        vehicle: the vehicle, unbatched or batch-last over the runs (one per profile).
+        profiles: the runs' voltage profiles (:class:`auvjax.inputs.VoltageProfile`), one per
+            run; x0s: their initial states, (12 + 2n, B).
+        duration: how long to run them [s] (the longest run); interval: the output interval
+            every candidate must divide (the errors are compared on its grid).
+        tol: (position [m], angle [rad]); method: ``imex`` or ``rk4``.
+        masks: optional (n_out + 1, B) booleans: which grid times count for each run (a
+            shorter run's padding does not).
+        say: progress callback (one line per candidate).
+
+    Raises:
+        StepError: no candidate down to ``floor`` meets the target.
+    """
+    steps = ladder(interval, cap, floor)
+    n_out = max(1, math.ceil(duration / interval - 1e-9))
+    dtype = jnp.asarray(vehicle.rho).dtype
+    ptimes, pvolts = (jnp.asarray(a, dtype) for a in _padded(profiles))
+    x0 = jnp.asarray(x0s, dtype)
+    mask = np.ones((n_out + 1, x0.shape[1]), bool) if masks is None else np.asarray(masks)
+
+    def run(h):
+        k = round(interval / h)
+        poses, ok, lam = _probe(vehicle, x0, ptimes, pvolts, jnp.asarray(h, dtype), k, n_out,
+                                method)
+        return np.asarray(poses), np.asarray(ok), float(np.max(np.asarray(lam)))
+
+    tried = []
+    prev = run(steps[0])
+    for i, h in enumerate(steps):
+        if i + 1 == len(steps):
+            break
+        nxt = run(steps[i + 1])
+        diff = np.abs(prev[0] - nxt[0]) * mask[:, None, :]
+        e_pos = float(np.max(diff[:, 0:3])) * 16.0 / 15.0
+        e_ang = float(np.max(diff[:, 3:6])) * 16.0 / 15.0
+        finite = bool(np.all(prev[1]) and np.all(nxt[1]))
+        if not finite:
+            e_pos = e_ang = math.inf
+        tried.append((h, e_pos, e_ang))
+        stable = None
+        ok = finite and e_pos <= tol[0] and e_ang <= tol[1]
+        if method == "rk4":
+            lam = max(prev[2], nxt[2])
+            stable = RK4_STABILITY / lam if lam > 0 else math.inf
+            ok = ok and h * RK4_MARGIN <= stable
+        if say:
+            say(f"  dt {h:g} s: error {e_pos:.2g} m, {e_ang:.2g} rad"
+                + ("" if stable is None else f", RK4 stable below {stable:.3g} s")
+                + (" -> chosen" if ok else ""))
+        if ok:
+            return StepChoice(h, method, e_pos, e_ang, tuple(tol), stable, tuple(tried))
+        prev = nxt
+    raise StepError(
+        f"no step down to {steps[-1]:g} s meets the accuracy target ({tol[0]:g} m, "
+        f"{tol[1]:g} rad): the last estimate at {tried[-1][0]:g} s was {tried[-1][1]:.3g} m, "
+        f"{tried[-1][2]:.3g} rad; give a looser --tol or a fixed --dt"
+    )

@@ -1,0 +1,79 @@
+"""``auvjax fit --dt auto``: the fit's step, chosen on the logs' own inputs.
+
+The logs' voltages (each from its first row, the vehicle file's values, the first samples of
+the pose where logged, at rest otherwise) are run by :func:`auvjax.stepsize.choose_step`; the
+candidates divide the logs' common sample interval (then every sample reads a step exactly),
+or 20 ms when that interval is shorter than 5 ms. RK4 first (its step kept clear of the
+thrusters' stability limit): through the fit's forward-mode Jacobian an IMEX step costs about
+4x an RK4 step (the Newton solve's own derivatives), so IMEX (no stability limit from the
+thrusters) is taken only where its step is at least ``IMEX_GAIN`` times RK4's. Bench-mode logs
+(the held-thruster model, RK4 only) keep the fixed 2 ms step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from auvjax import state as st
+from auvjax import stepsize
+from auvjax.inputs import VoltageProfile
+from identification.logs import Log
+
+__all__ = ["BENCH_DT", "IMEX_GAIN", "choose_fit_step", "sample_interval"]
+
+BENCH_DT = 2e-3  # [s] fixed step when any log is a bench log
+IMEX_GAIN = 4.0  # IMEX's step over RK4's that pays for its cost per step in a fit
+_POSE = ("x", "y", "z", "phi", "theta", "psi")
+
+
+def sample_interval(logs: list[Log], resolution: float = 1e-6) -> float:
+    """The largest interval every sample time of every log (from its first row) is a whole
+    multiple of, to ``resolution`` [s]."""
+    g = 0
+    for log in logs:
+        q = np.round((log.t - log.t0) / resolution).astype(np.int64)
+        g = math.gcd(g, int(np.gcd.reduce(q[q > 0]))) if np.any(q > 0) else g
+    return g * resolution if g else 0.02
+
+
+def choose_fit_step(vehicle, logs: list[Log], tol=stepsize.DEFAULT_TOL, say=None):
+    """(dt, method, StepChoice or None) for a fit of ``logs`` from ``vehicle``'s values."""
+    if any(log.mode != "free" for log in logs):
+        if say:
+            say(f"dt auto: bench-mode logs present, fixed step {BENCH_DT:g} s (RK4)")
+        return BENCH_DT, "rk4", None
+    g = sample_interval(logs)
+    interval = g if 5e-3 <= g <= stepsize.DT_MAX else 0.02
+    n = vehicle.n_thrusters
+    profiles, x0s = [], []
+    for log in logs:
+        prof = log.voltage_profile(n)
+        profiles.append(VoltageProfile(prof.times - log.t0, prof.volts))
+        x0 = np.zeros(st.size(n))
+        for i, name in enumerate(_POSE):
+            if name in log.channels:
+                ts, ys = log.samples(name)
+                if ys.size:
+                    x0[st.POS.start + i] = ys[0]
+        x0s.append(x0)
+    duration = max(log.duration for log in logs)
+    n_out = max(1, math.ceil(duration / interval - 1e-9))
+    grid = np.arange(n_out + 1) * interval
+    masks = np.stack([grid <= log.duration + 1e-9 for log in logs], axis=1)
+    if say:
+        say(f"choosing the step on the {len(logs)} logs' inputs, candidates dividing "
+            f"{interval:g} s:")
+    probe = lambda method: stepsize.choose_step(
+        vehicle, profiles, duration, np.stack(x0s, 1), interval, tol=tol, method=method,
+        masks=masks, say=say)
+    choice = probe("rk4")
+    if choice.dt * IMEX_GAIN <= interval * (1 + 1e-9):
+        other = probe("imex")
+        if other.dt >= IMEX_GAIN * choice.dt * (1 - 1e-9):
+            choice = other
+    if say:
+        say(f"  {choice.describe()}")
+    return choice.dt, choice.method, choice
+
