@@ -8,6 +8,7 @@ Typical use::
 
     import jax; jax.config.update("jax_enable_x64", True)
     import auvjax
+    auvjax.configure_xla()  # XLA's loop folding, before any JAX work (import changes nothing)
     vehicle = auvjax.load_vehicle("auviking")
     sc = auvjax.BUILTIN_SCENARIOS["surge"]
     traj = auvjax.simulate(vehicle, sc.profile(vehicle), sc.duration, sc.dt, sc.output_dt)
@@ -16,11 +17,11 @@ Typical use::
 
 __version__ = "0.1.0"
 
-from auvjax import _xla
-
-XLA_LOOPS_FOLDED = _xla.configure()  # before anything starts the JAX backend; see auvjax._xla
-
-from auvjax import hull, state  # noqa: E402
+from auvjax import (  # noqa: E402
+    hull,
+    state,
+    xla,  # noqa: F401 - public: auvjax.xla.configure, unfold_loops
+)
 from auvjax.dynamics import state_derivative
 from auvjax.errors import UserError
 from auvjax.hull import estimate_vehicle
@@ -51,9 +52,11 @@ from auvjax.vehicle import (
     save_vehicle,
     set_values,
 )
+from auvjax.xla import configure as configure_xla  # call before any JAX work (auvjax.xla)
 
 __all__ = [
     "__version__",
+    "configure_xla",
     "state",
     "hull",
     "estimate_vehicle",

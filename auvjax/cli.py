@@ -31,6 +31,9 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (0 ok, 2 bad input, 1 failed run)."""
     import jax
 
+    from auvjax import xla
+
+    xla.configure()  # loop folding, before any JAX work (AUVJAX_FOLD_LOOPS=0 opts out)
     jax.config.update("jax_enable_x64", True)  # float64 unless a command asks for float32
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -355,7 +355,7 @@ def rk4_rollout(
             stores only one carry per output (memory grows with the saved outputs, not the
             steps) for one more forward pass (3 s of surge at 10 ms output: 81 instead of
             43 ms). No effect on a forward run or forward-mode derivatives. False stores every
-            intermediate and, with XLA's loop folding on (``auvjax._xla``), takes minutes to
+            intermediate and, with XLA's loop folding on (``auvjax.xla``), takes minutes to
             compile.
         stage_loop: RK4's four stages as a loop (one copy of f to compile) rather than
             unrolled (:func:`rk4_step`); the same method. Default: looped for a single run

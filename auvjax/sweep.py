@@ -67,8 +67,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec as P
 
-from auvjax import _xla
 from auvjax import metrics as mt
+from auvjax import xla
 from auvjax.errors import UserError
 from auvjax.inputs import VoltageProfile
 from auvjax.integrate import (
@@ -693,8 +693,8 @@ def use_host_devices(n: int | None = None) -> int | None:
         jax.config.update("jax_num_cpu_devices", int(n or 1))
     except RuntimeError:  # backends already initialised: use the devices they have
         return None
-    if int(n or 1) > 1:  # folded loops run the devices one after the other (auvjax._xla)
-        _xla.unfold_loops()
+    if int(n or 1) > 1:  # folded loops run the devices one after the other (auvjax.xla)
+        xla.unfold_loops()
     return int(n or 1)
 
 

@@ -51,6 +51,8 @@ sys.path.insert(0, str(HERE.parent))
 import numpy_model as nm  # noqa: E402
 
 import auvjax  # noqa: E402
+
+auvjax.configure_xla()  # before any JAX work (import auvjax changes nothing)
 from auvjax import dynamics  # noqa: E402
 from auvjax.inputs import VoltageProfile  # noqa: E402
 from auvjax.integrate import rk4_step, rollout, simulate, stage_voltages  # noqa: E402

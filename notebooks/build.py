@@ -23,8 +23,10 @@ import os
 
 QUICK = os.environ.get("AUVJAX_NOTEBOOK_QUICK") == "1"  # shorter runs, smaller grids (CI)
 
-import auvjax  # first: sets XLA's loop folding before JAX starts
+import auvjax
 import jax
+
+auvjax.configure_xla()  # XLA's loop folding, before any JAX work
 
 jax.config.update("jax_enable_x64", True)
 import dataclasses

@@ -8,6 +8,9 @@ import os
 
 import jax
 
+import auvjax  # noqa: E402
+
+auvjax.configure_xla()  # XLA's loop folding, as the CLI has it (before any JAX work)
 os.environ.setdefault("AUVJAX_CACHE_DIR", "")  # no persistent XLA cache from CLI calls in tests
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")

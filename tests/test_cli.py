@@ -158,3 +158,12 @@ def test_console_script_runs(tmp_path):
                          timeout=300, env=os.environ | {"AUVJAX_CACHE_DIR": ""})
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "t.csv").exists()
+
+
+@pytest.mark.parametrize("command", ["simulate", "sweep", "optimize", "fit", "estimate",
+                                     "make-logs", "reproduce", "calibrate", "thruster"])
+def test_every_command_prints_its_help(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    assert exc.value.code == 0
+    assert f"usage: auvjax {command}" in capsys.readouterr().out

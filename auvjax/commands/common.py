@@ -122,7 +122,7 @@ def add_yes_argument(p: argparse.ArgumentParser) -> None:
         "--yes",
         action="store_true",
         help=f"run even when the estimated time exceeds {TIME_LIMIT_S / 3600:g} h or the "
-        f"memory {MEMORY_FRACTION:.0%} of this machine's (never beyond its memory)",
+        f"memory {MEMORY_FRACTION * 100:.0f}%% of this machine's (never beyond its memory)",
     )
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import time
 
 import numpy as np
@@ -26,33 +25,10 @@ HELP = "fit vehicle / thruster coefficients to tank and bench logs"
 # 3-row log gave 3e-12), so the command refuses the channel instead.
 MIN_NOISE_DIFFERENCES = 8
 
-# XLA:CPU runs a while loop's body as separate kernels ("thunks"), each dispatched at a fixed
-# cost, unless its small-loop pass folds the whole loop into one kernel; the pass only takes
-# loops below this many bytes (default 1 kB). A fit's loops (the RK4 scan and its forward-mode
-# tangents) are far above that, and folding them made a Jacobian 2.5-8x faster on the 2-core
-# machine (residuals 2-4x), so `auvjax fit` raises the limit for its own process unless
-# XLA_FLAGS already sets it.
-_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
-_LOOP_BYTES = 1_000_000_000
-
-
 class FittedVehicleError(UserError):
     """A fit whose result the vehicle-file rules refuse: a failed run (exit status 1)."""
 
     exit_code = 1
-
-
-def compile_loops_as_kernels() -> None:
-    """Add the small-while-loop option to XLA_FLAGS (effective if no JAX array exists yet)."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    if _LOOP_OPTION in flags:
-        return
-    key = "--xla_backend_extra_options="
-    if key in flags:
-        flags = flags.replace(key, f"{key}{_LOOP_OPTION}={_LOOP_BYTES},", 1)
-    else:
-        flags = f"{flags} {key}{_LOOP_OPTION}={_LOOP_BYTES}".strip()
-    os.environ["XLA_FLAGS"] = flags
 
 
 def _assignments(items, what: str, parse):
@@ -243,7 +219,6 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from auvjax.errors import UserError
 
-    compile_loops_as_kernels()
     t_start = time.perf_counter()
     if str(args.dt).strip().lower() == "auto":
         args.dt = "auto"

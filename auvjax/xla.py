@@ -18,9 +18,10 @@ On several CPU devices (a sharded sweep) folded loops run one device after the o
 unfolded (1.99 cores busy), so :func:`unfold_loops` takes the option out again for them.
 
 The option is process-wide and takes effect only before the JAX backend starts (the first
-array or computation); importing auvjax first is enough. ``AUVJAX_FOLD_LOOPS=0`` leaves
-``XLA_FLAGS`` as it is; an explicit ``xla_cpu_small_while_loop_byte_threshold`` in
-``XLA_FLAGS`` is respected.
+array or computation). ``import auvjax`` changes nothing: the CLI's entry point applies it,
+and a library user calls :func:`configure` (``auvjax.configure_xla()``) before any JAX
+work. ``AUVJAX_FOLD_LOOPS=0`` leaves ``XLA_FLAGS`` as it is; an explicit
+``xla_cpu_small_while_loop_byte_threshold`` in ``XLA_FLAGS`` is respected.
 """
 
 from __future__ import annotations
@@ -42,7 +43,11 @@ def fold_loops_flags(flags: str) -> str:
 
 
 def configure() -> bool:
-    """Add the option to ``XLA_FLAGS`` unless opted out or too late; True if it is in effect."""
+    """Add the option to ``XLA_FLAGS`` unless opted out (``AUVJAX_FOLD_LOOPS=0``) or too late
+    (the JAX backend already started); True if it is in effect.
+
+    Call it before the first JAX array or computation of the process (importing JAX is fine):
+    a single run, a batch and above all a gradient are 2-10x faster with it on this model."""
     if os.environ.get("AUVJAX_FOLD_LOOPS", "1") == "0":
         return OPTION in os.environ.get("XLA_FLAGS", "")
     try:
