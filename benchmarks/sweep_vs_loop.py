@@ -17,10 +17,11 @@ Prints both wall times and throughputs (variant-steps per second) and their rati
 them as JSON with ``--json``. The persistent compilation cache is off so compile times are
 real. On 2 cores the loop over 1,024 x 30 s takes about two minutes.
 
-``import auvjax`` already sets XLA:CPU's loop folding for both measurements (each time loop
-compiled into one kernel instead of its body dispatched kernel by kernel; the sweep unfolds
-its loops itself when it runs on several devices). ``--fold-loops`` only adds the same flag to
-XLA_FLAGS explicitly (kept for older measurements).
+Both measurements run with XLA:CPU's loop folding (``auvjax.configure_xla()`` here, the CLI's
+entry point for the sweep: each time loop compiled into one kernel instead of its body
+dispatched kernel by kernel; the sweep unfolds its loops itself when it runs on several
+devices). ``--fold-loops`` only adds the same flag to XLA_FLAGS explicitly (kept for older
+measurements).
 """
 
 from __future__ import annotations
@@ -96,6 +97,9 @@ def main(argv=None) -> int:
     jax.config.update("jax_enable_x64", True)
     import numpy as np
 
+    import auvjax
+
+    auvjax.configure_xla()
     from auvjax import BUILTIN_SCENARIOS, load_vehicle, set_values, simulate
     from auvjax import metrics as mt
     from auvjax import sweep as sw
