@@ -453,7 +453,7 @@ def unknown_value(vehicle: Vehicle, name: str) -> float:
 def _if_also_fitted(sens: Sensitivity, fitted_targets: Sequence[str]) -> dict[str, dict]:
     """For each unknown not fitted: its relative standard error, and its most correlated
     partner, if it were fitted together with :data:`FITTED` (from the sensitivity matrix)."""
-    from identification.fit import _covariance
+    from identification.statistics import covariance
 
     rows = np.array([t in fitted_targets for t in sens.targets])
     base = [sens.parameters.index(n) for n in FITTED if n in sens.parameters]
@@ -463,7 +463,7 @@ def _if_also_fitted(sens: Sensitivity, fitted_targets: Sequence[str]) -> dict[st
             continue
         cols = base + [j]
         S = sens.matrix[np.ix_(rows, cols)]
-        cov = _covariance(S.T @ S)
+        cov = covariance(S.T @ S)
         sd = np.sqrt(np.diag(cov))
         with np.errstate(invalid="ignore", divide="ignore"):
             corr = cov[-1] / (sd[-1] * sd)

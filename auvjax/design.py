@@ -44,10 +44,10 @@ from auvjax.metrics import motor_currents
 from auvjax.scenarios import Scenario
 from auvjax.sweep import (
     SweepError,
-    _stage_voltages,
-    _targets,
+    field_targets,
     normalise_directions,
     parse_range,
+    stage_voltages_jit,
 )
 from auvjax.vehicle import Vehicle, VehicleError, check_values, get_value, set_values
 
@@ -231,7 +231,7 @@ def parse_design(vehicle: Vehicle, items: Sequence[str]) -> tuple[DesignVariable
         if not sep or not spec.strip():
             raise DesignError(f"{where}: expected FIELD=LOWER:UPPER[:START]")
         try:
-            paths = _targets(vehicle, spec, where)
+            paths = field_targets(vehicle, spec, where)
         except SweepError as exc:
             raise DesignError(str(exc)) from None
         parts = rng.split(":")
@@ -311,7 +311,7 @@ def _problem(vehicle, scenario, variables, fn, theta_limit_deg) -> Problem:
     prof = scenario.profile(vehicle)
     prof = VoltageProfile(jnp.asarray(prof.times, dtype), jnp.asarray(prof.volts, dtype))
     dt = jnp.asarray(scenario.dt, dtype)
-    v_full, v_half = _stage_voltages(prof, dt, k * n_out)
+    v_full, v_half = stage_voltages_jit(prof, dt, k * n_out)
     x0 = scenario.initial_state(vehicle, dtype)
     t_out = jnp.arange(n_out + 1, dtype=dtype) * (k * scenario.dt)
     prob = Problem(

@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 
 from auvjax.io import atomic_path  # noqa: E402
 
-__all__ = ["plot_run", "save_figure", "plot_bench_sheets"]
+__all__ = ["plot_run", "save_figure"]
 
 
 def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> None:
@@ -129,31 +129,3 @@ def plot_run(
     if title:
         fig.suptitle(title)
     save_figure(fig, path, dpi=dpi)
-
-
-def plot_bench_sheets(points, fit, path, rho: float = 1000.0) -> None:
-    """Measured (dots) and fitted (lines) thrust, supply current and rpm against the ESC
-    command, one colour per supply voltage, forward and reverse; residuals below."""
-    from identification.steady import KGF, RPM, predict_values
-
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8), sharex=True,
-                             gridspec_kw=dict(height_ratios=(3, 1.4)))
-    chans = (("thrust", 1.0 / KGF, "thrust [kgf]"), ("current", 1.0, "supply current [A]"),
-             ("omega", 1.0 / RPM, "propeller speed [rpm] (signed)"))
-    for i, p in enumerate(points):
-        pred = predict_values(fit.model, fit.values, fit.template, rho, p)
-        color = f"C{i}"
-        for j, (c, scale, label) in enumerate(chans):
-            y = getattr(p, c) * scale
-            axes[0, j].plot(p.pwm, y, ".", ms=3, color=color,
-                            label=f"{p.supply[0]:g} V measured")
-            axes[0, j].plot(p.pwm, pred[c] * scale, "-", lw=1, color=color)
-            axes[1, j].plot(p.pwm, pred[c] * scale - y, "-", lw=1, color=color)
-            axes[0, j].set_ylabel(label)
-            axes[1, j].set_ylabel("fitted - measured")
-            axes[1, j].set_xlabel("ESC command [us] (reverse < 1500 < forward)")
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"{fit.model.description}: lines fitted to all sheets at once "
-                 f"({'converged' if fit.converged else 'NOT converged'})")
-    fig.tight_layout()
-    save_figure(fig, path)

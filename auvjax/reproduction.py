@@ -386,7 +386,8 @@ def figures(o_ref: dict, o_cal: dict, v_ref: Vehicle, v_cal: Vehicle) -> list[Ro
     return rows
 
 
-def _mark(c: Cell) -> str:
+def mark(c: Cell) -> str:
+    """A table cell: "yes"/"no" for reproduced or not, with the relative error if it has one."""
     if c.error is None:
         return "yes" if c.ok else "no"
     return f"{'yes' if c.ok else 'no'} ({100 * c.error:+.0f}%)"
@@ -402,7 +403,7 @@ def table_markdown(rows: list[Row]) -> str:
         f = r.figure
         fitted = "-" if r.fitted is None else ("yes" if r.fitted else "no")
         L.append(f"| {case_title[f.case]} | {f.label} | {f.seed_text} | {r.reference.text} | "
-                 f"{r.calibrated.text} | {_mark(r.reference)} / {_mark(r.calibrated)} | "
+                 f"{r.calibrated.text} | {mark(r.reference)} / {mark(r.calibrated)} | "
                  f"{fitted} | {r.why} |")
     return "\n".join(L) + "\n"
 

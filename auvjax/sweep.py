@@ -95,6 +95,9 @@ from auvjax.vehicle import (
 
 __all__ = [
     "SweepError",
+    "field_targets",
+    "block_vehicle",
+    "stage_voltages_jit",
     "Variants",
     "SweepResult",
     "parse_range",
@@ -153,7 +156,9 @@ FIXED_COLUMNS = ("variant", "status", "fail_time", "reason")
 _RANGE_HELP = "START:STOP:COUNT (both ends included, COUNT >= 1)"
 
 
-def _targets(vehicle: Vehicle, spec: str, where: str) -> tuple[str, ...]:
+def field_targets(vehicle: Vehicle, spec: str, where: str) -> tuple[str, ...]:
+    """The scalar paths a column spec sets (a path, a glob or a comma list); errors name
+    ``where``."""
     spec = spec.strip()
     if not spec:
         raise SweepError(f"{where}: empty field path")
@@ -237,7 +242,7 @@ def grid(vehicle: Vehicle, ranges: Mapping[str, str | Sequence[float] | np.ndarr
     columns, targets, axes, parts = [], [], [], []
     for spec, rng in ranges.items():
         where = f"--vary {spec}"
-        targets.append(_targets(vehicle, spec, where))
+        targets.append(field_targets(vehicle, spec, where))
         columns.append(spec.strip())
         if isinstance(rng, str):
             vals = parse_range(rng, where)
@@ -296,7 +301,7 @@ def table(vehicle: Vehicle, columns: Mapping[str, Sequence[float]], source="tabl
     if len(lengths) != 1:
         raise SweepError(f"{source}: columns differ in length: {sorted(lengths)}")
     specs = list(columns)
-    targets = [_targets(vehicle, s, f"{source}: column {s!r}") for s in specs]
+    targets = [field_targets(vehicle, s, f"{source}: column {s!r}") for s in specs]
     values = np.stack([np.atleast_1d(np.asarray(columns[s], np.float64)) for s in specs], axis=1)
     return _finish(vehicle, [s.strip() for s in specs], targets, values, source, source)
 
@@ -331,7 +336,7 @@ def read_table(vehicle: Vehicle, path: str | os.PathLike) -> Variants:
             raise SweepError(f"{path}: line {hline}: column {j + 1} has no name")
         if header.index(h) != j:
             raise SweepError(f"{path}: line {hline}: column {h!r} appears twice")
-    targets = [_targets(vehicle, h, f"{path}: column {h!r}") for h in header]
+    targets = [field_targets(vehicle, h, f"{path}: column {h!r}") for h in header]
     values = np.empty((len(rows) - 1, len(header)))
     for r, ((n, _), cells) in enumerate(zip(lines[1:], rows[1:], strict=True)):
         if len(cells) != len(header):
@@ -381,7 +386,9 @@ def variant_vehicle(vehicle: Vehicle, variants: Variants, i: int) -> Vehicle:
     return normalise_directions(set_values(vehicle, assign), list(assign))
 
 
-def _block_vehicle(vehicle: Vehicle, targets, values) -> Vehicle:
+def block_vehicle(vehicle: Vehicle, targets, values) -> Vehicle:
+    """The batch-last vehicle of a block: ``values`` (n_columns, b), column j setting every
+    path of ``targets[j]``; thruster directions renormalised where a column sets them."""
     assign = {p: values[j] for j, paths in enumerate(targets) for p in paths}
     return normalise_directions(batch_vehicle(vehicle, assign), list(assign))
 
@@ -401,7 +408,7 @@ def _block_metrics(
     vehicle, x0, v_full, v_half, t_out, dt, values, *, targets, k, theta_limit, user
 ):
     """Metrics of one block on one device: values (n_columns, b) -> (M, b), code, step."""
-    batched = _block_vehicle(vehicle, targets, values)
+    batched = block_vehicle(vehicle, targets, values)
     b = values.shape[1]
     xs, status = rollout(
         batched,
@@ -746,7 +753,7 @@ def _plan(vehicle, scenario, variants, user, block, theta_limit) -> _Plan:
     # Paths must exist on this vehicle (variants may come from another one).
     for col, paths in zip(variants.columns, variants.targets, strict=True):
         for p in paths:
-            _targets(vehicle, p, f"column {col!r}")
+            field_targets(vehicle, p, f"column {col!r}")
     t_out = jnp.arange(n_out + 1, dtype=dtype) * (k * scenario.dt)
     volts = jax.ShapeDtypeStruct((n_out + 1, n), dtype)
     user = _check_user_metrics(
@@ -907,7 +914,7 @@ def sweep(
     prof = scenario.profile(vehicle)
     prof = VoltageProfile(jnp.asarray(prof.times, dtype), jnp.asarray(prof.volts, dtype))
     dt = jnp.asarray(scenario.dt, dtype)
-    v_full, v_half = _stage_voltages(prof, dt, plan.n_steps)
+    v_full, v_half = stage_voltages_jit(prof, dt, plan.n_steps)
     x0 = scenario.initial_state(vehicle, dtype)
     t_out = jnp.arange(plan.n_out + 1, dtype=dtype) * (plan.k * scenario.dt)
     mesh = jax.make_mesh((nd,), ("b",), axis_types=(jax.sharding.AxisType.Auto,), devices=local)
@@ -998,7 +1005,9 @@ def sweep(
 
 
 # One compiled program for the inputs (op by op, the interpolations cost ~1 s of compiles).
-_stage_voltages = jax.jit(stage_voltages, static_argnums=2)
+# :func:`auvjax.integrate.stage_voltages` compiled (the step count static): one program per
+# scenario length for every chunk of a sweep and every evaluation of a design optimisation.
+stage_voltages_jit = jax.jit(stage_voltages, static_argnums=2)
 
 
 def _chunk_indices(plan: _Plan, blocks: Sequence[int], nd: int) -> np.ndarray:

@@ -51,9 +51,9 @@ def crb(case_dir: Path, case: sc.Case, info: dict):
     from auvjax import state as st
     from auvjax.vehicle import load_vehicle
     from identification import Problem, Settings, read_log
-    from identification.fit import _correlation, _covariance
     from identification.objective import expand_state_names
     from identification.parameters import ParameterSpace
+    from identification.statistics import correlation, covariance
 
     truth = load_vehicle(case_dir / "truth.toml")
     logs = [read_log(case_dir / lg["path"], truth) for lg in info["logs"]]
@@ -76,13 +76,13 @@ def crb(case_dir: Path, case: sc.Case, info: dict):
         key = next(k for k in info["noise"] if c == k or (c.startswith(k) and c[len(k):].isdigit()))
         noise[c] = info["noise"][key]
     A = np.asarray(prob.linearize(z, prob.weights(noise))[2])
-    cov = _covariance(A)
+    cov = covariance(A)
     P = space.n
     se_th = np.sqrt(np.diag(cov))[:P]
     dp = space.derivatives(z[:P])
     values = np.asarray(space.values(z[:P]))
     se = np.abs(dp) * se_th
-    corr = _correlation(cov)[:P, :]
+    corr = correlation(cov)[:P, :]
     out = {}
     expand_state_names(("auto",), n)
     for i, name in enumerate(space.names):

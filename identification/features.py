@@ -63,9 +63,9 @@ from auvjax.errors import UserError
 from auvjax.integrate import OK, Trajectory, rollout, stage_voltages, time_grid
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle, VehicleError, expand_paths, get_value, set_values
-from identification.fit import ParameterEstimate, _correlation, _covariance, _judge
 from identification.optimize import OptimizeResult, levenberg_marquardt
 from identification.parameters import ParameterSpace
+from identification.statistics import ParameterEstimate, correlation, covariance, judge
 
 __all__ = [
     "FeatureError",
@@ -429,13 +429,13 @@ class FeatureFitResult:
 def _statistics(space: ParameterSpace, theta: np.ndarray, J: np.ndarray, rse_threshold: float,
                 corr_threshold: float):
     """Estimates (delta method), correlation matrix and warnings from J = d r / d theta."""
-    cov = _covariance(J.T @ J)
+    cov = covariance(J.T @ J)
     se_theta = np.sqrt(np.diag(cov))
     dpdth = space.derivatives(theta)
     values = np.asarray(space.values(jnp.asarray(theta)))
     with np.errstate(invalid="ignore"):
         se = np.where(np.isfinite(se_theta), np.abs(dpdth) * se_theta, np.inf)
-    corr = _correlation(cov)
+    corr = correlation(cov)
     estimates, warnings = [], []
     for i, prm in enumerate(space.params):
         bound = []
@@ -444,7 +444,7 @@ def _statistics(space: ParameterSpace, theta: np.ndarray, J: np.ndarray, rse_thr
             side = "lower" if values[i] - prm.lower < prm.upper - values[i] else "upper"
             bound.append(f"at its {side} bound ({prm.lower:g}, {prm.upper:g}): the targets "
                          "push it further")
-        est = _judge(prm, values[i], se[i], corr, i, space.names, rse_threshold,
+        est = judge(prm, values[i], se[i], corr, i, space.names, rse_threshold,
                      corr_threshold, bound)
         estimates.append(est)
         if est.reasons:
@@ -642,7 +642,7 @@ def sensitivity(vehicle: Vehicle, runs: Sequence[Run], targets: Sequence[Target]
     if not ok:
         raise FeatureError("sensitivity: the runs fail at this vehicle")
     S = Jf / problem.tol[:, None]
-    cov = _covariance(S[rows].T @ S[rows])
+    cov = covariance(S[rows].T @ S[rows])
     rse = np.sqrt(np.diag(cov))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(rse, rse)

@@ -31,6 +31,7 @@ from identification.logs import Log
 from identification.objective import FitSetupError, Problem, Settings
 from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import ParameterSpace
+from identification.statistics import ParameterEstimate, correlation, covariance, judge
 
 __all__ = [
     "fit",
@@ -47,31 +48,6 @@ __all__ = [
 ]
 
 OPTIMIZERS = ("lm", "bfgs")
-
-
-@dataclass(frozen=True)
-class ParameterEstimate:
-    """One fitted value (a path, or a tied group of paths).
-
-    Attributes:
-        name: path or tie pattern; paths: the scalar paths it sets.
-        value, initial: fitted and starting physical values.
-        std_error: standard error in physical units (inf if the data do not constrain it).
-        relative_std_error: std_error / |value|.
-        identifiable: False when the data cannot pin it down (see ``reasons``).
-        reasons: why not (relative error above threshold, correlated partners).
-        transform: the reparameterisation used.
-    """
-
-    name: str
-    paths: tuple
-    value: float
-    initial: float
-    std_error: float
-    relative_std_error: float
-    identifiable: bool
-    reasons: tuple
-    transform: str
 
 
 @dataclass(frozen=True)
@@ -212,70 +188,6 @@ def _given_noise(noise: Mapping[str, float] | None, channels: Sequence[str]) -> 
         for c in hits:
             out[c] = value
     return out
-
-
-def _correlation(cov: np.ndarray) -> np.ndarray:
-    """Correlation matrix of a covariance; undefined entries (infinite variance) are NaN."""
-    sd = np.sqrt(np.diag(cov))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(sd, sd)
-    corr[~np.isfinite(corr)] = np.nan
-    np.fill_diagonal(corr, 1.0)
-    return corr
-
-
-def _judge(prm, value, se, corr, i, names, rse_threshold, corr_threshold, reasons=()):
-    """The :class:`ParameterEstimate` of parameter ``prm`` (row ``i`` of ``corr``, whose
-    columns are ``names``), not identifiable for any of ``reasons``, a relative standard error
-    above ``rse_threshold`` or a correlation beyond ``corr_threshold`` with another."""
-    rse = se / abs(value) if value != 0 else math.inf
-    reasons = list(reasons)
-    if not rse <= rse_threshold:
-        reasons.append(f"relative std error {_pct(rse)} > {_pct(rse_threshold)}")
-    partners = [(names[j], corr[i, j]) for j in range(len(names))
-                if j != i and np.isfinite(corr[i, j]) and abs(corr[i, j]) > corr_threshold]
-    if partners:
-        reasons.append("correlated with " + ", ".join(f"{n} ({c:+.3f})" for n, c in partners))
-    return ParameterEstimate(
-        name=prm.name, paths=prm.paths, value=float(value), initial=prm.initial,
-        std_error=float(se), relative_std_error=float(rse), identifiable=not reasons,
-        reasons=tuple(reasons), transform=prm.transform,
-    )
-
-
-def _covariance(A: np.ndarray) -> np.ndarray:
-    """(J^T J)^-1 with unconstrained directions mapped to infinite variance.
-
-    Scaled to unit diagonal first (the correlation form, whose conditioning is what matters),
-    then inverted by eigen-decomposition; eigenvalues below 1e-13 of the largest count as 0,
-    and variance along them as infinite for every parameter with a share of 1% or more there.
-    """
-    n = A.shape[0]
-    d = np.sqrt(np.maximum(np.diag(A), 0.0))
-    ok = d > 0
-    cov = np.full((n, n), np.nan)
-    if not ok.any():
-        np.fill_diagonal(cov, np.inf)
-        return cov
-    Ao = A[np.ix_(ok, ok)] / np.outer(d[ok], d[ok])
-    lam, V = np.linalg.eigh(Ao)
-    good = lam > 1e-13 * lam.max()
-    Ci = (V[:, good] / lam[good]) @ V[:, good].T
-    C = Ci / np.outer(d[ok], d[ok])
-    bad_dirs = V[:, ~good]
-    # A parameter with a real share (1% of its length or more) in an unconstrained direction
-    # has infinite variance; eigenvector leakage of rounding size does not make it so.
-    inf_par = (np.sum(bad_dirs**2, axis=1) > 1e-4 if bad_dirs.size
-               else np.zeros(ok.sum(), bool))
-    C = C.copy()
-    C[inf_par, :] = np.nan
-    C[:, inf_par] = np.nan
-    C[inf_par, inf_par] = np.inf
-    idx = np.flatnonzero(ok)
-    cov[np.ix_(idx, idx)] = C
-    for i in np.flatnonzero(~ok):
-        cov[i, i] = np.inf
-    return cov
 
 
 @dataclass(frozen=True)
@@ -645,7 +557,7 @@ def fit(
     s2 = 2.0 * cost / max(M - problem.size, 1)
     # The noise is known (given or seen in the data): the covariance is (J^T J)^-1, widened
     # by the residual variance when the residuals exceed the noise (never narrowed).
-    cov = _covariance(np.asarray(A)) * max(1.0, s2)
+    cov = covariance(np.asarray(A)) * max(1.0, s2)
     theta = z[:P]
     dpdth = space.derivatives(theta)
     values = np.asarray(space.values(jnp.asarray(theta)))
@@ -658,7 +570,7 @@ def fit(
     # Correlation over parameters and free *initial* states (not shooting segments).
     keep = list(range(P)) + [P + i for i, (gi, s, _) in enumerate(problem.state_entries)
                              if problem.groups[gi].src_first[s]]
-    corr = _correlation(cov[np.ix_(keep, keep)])
+    corr = correlation(cov[np.ix_(keep, keep)])
     corr_names = space.names + [problem.state_entry_name(i - P) for i in keep[P:]]
 
     converged = bool(last.converged)
@@ -667,7 +579,7 @@ def fit(
         "not judged: the fit did not converge, so these statistics are not those of the "
         "optimum",)
     for i, prm in enumerate(space.params):
-        est = _judge(prm, values[i], se[i], corr, i, corr_names, rse_threshold, corr_threshold,
+        est = judge(prm, values[i], se[i], corr, i, corr_names, rse_threshold, corr_threshold,
                      reasons=not_judged)
         estimates.append(est)
         if est.reasons and converged:
@@ -799,10 +711,6 @@ def _advice(res: OptimizeResult, checks) -> str:
     return (f"no step lowers the cost further{where}: the fit is stuck in a local minimum or the "
             "model cannot explain the data; try --start from other values, --segment 5 "
             "(multiple shooting), fewer free parameters, or check the logs' inputs and units")
-
-
-def _pct(x: float) -> str:
-    return f"{100 * x:.3g}%" if math.isfinite(x) else "inf"
 
 
 def _aligned(g) -> bool:

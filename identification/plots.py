@@ -23,7 +23,7 @@ from auvjax.vehicle import Vehicle  # noqa: E402
 from identification.fit import FitResult, truth_comparison  # noqa: E402
 from identification.logs import channel_unit  # noqa: E402
 
-__all__ = ["plot_fit", "plot_overview", "plot_log", "log_figure_path"]
+__all__ = ["plot_fit", "plot_overview", "plot_log", "log_figure_path", "plot_bench_sheets"]
 
 
 def log_figure_path(path: str | os.PathLike, log_name: str) -> Path:
@@ -137,3 +137,31 @@ def plot_log(result: FitResult, log_name: str, path: str | os.PathLike) -> None:
     fig.subplots_adjust(left=0.06, right=0.99, bottom=0.6 / height, top=1 - 1.0 / height,
                         hspace=0.45, wspace=0.28)
     save_figure(fig, path, dpi=90)
+
+
+def plot_bench_sheets(points, fit, path, rho: float = 1000.0) -> None:
+    """Measured (dots) and fitted (lines) thrust, supply current and rpm against the ESC
+    command, one colour per supply voltage, forward and reverse; residuals below."""
+    from identification.steady import KGF, RPM, predict_values
+
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8), sharex=True,
+                             gridspec_kw=dict(height_ratios=(3, 1.4)))
+    chans = (("thrust", 1.0 / KGF, "thrust [kgf]"), ("current", 1.0, "supply current [A]"),
+             ("omega", 1.0 / RPM, "propeller speed [rpm] (signed)"))
+    for i, p in enumerate(points):
+        pred = predict_values(fit.model, fit.values, fit.template, rho, p)
+        color = f"C{i}"
+        for j, (c, scale, label) in enumerate(chans):
+            y = getattr(p, c) * scale
+            axes[0, j].plot(p.pwm, y, ".", ms=3, color=color,
+                            label=f"{p.supply[0]:g} V measured")
+            axes[0, j].plot(p.pwm, pred[c] * scale, "-", lw=1, color=color)
+            axes[1, j].plot(p.pwm, pred[c] * scale - y, "-", lw=1, color=color)
+            axes[0, j].set_ylabel(label)
+            axes[1, j].set_ylabel("fitted - measured")
+            axes[1, j].set_xlabel("ESC command [us] (reverse < 1500 < forward)")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"{fit.model.description}: lines fitted to all sheets at once "
+                 f"({'converged' if fit.converged else 'NOT converged'})")
+    fig.tight_layout()
+    save_figure(fig, path)

@@ -397,8 +397,8 @@ def fit_steady(points: Sequence[BenchPoints], model: str = "healey-asym",
         :class:`SteadyFit` (standard errors widened by the residual variance when it exceeds
         1; correlations; identifiability as for log fits).
     """
-    from identification.fit import _correlation, _covariance, _judge
     from identification.optimize import levenberg_marquardt
+    from identification.statistics import correlation, covariance, judge
 
     if model not in MODELS:
         raise UserError(f"model {model!r}: expected one of {', '.join(MODELS)}")
@@ -429,12 +429,12 @@ def fit_steady(points: Sequence[BenchPoints], model: str = "healey-asym",
     k = len(m.params)
     cost = 0.5 * float(r @ r)
     s2 = 2.0 * cost / max(n_res - k, 1)
-    cov = _covariance(A) * max(1.0, s2)
+    cov = covariance(A) * max(1.0, s2)
     values = {p.name: float(_value(p, theta[i])) for i, p in enumerate(m.params)}
     se = np.sqrt(np.diag(cov)) * np.abs([_dvalue(p, theta[i]) for i, p in enumerate(m.params)])
-    corr = _correlation(cov)
+    corr = correlation(cov)
     names = [p.name for p in m.params]
-    estimates = [_judge(p, values[p.name], se[i], corr, i, names, rse_threshold, corr_threshold,
+    estimates = [judge(p, values[p.name], se[i], corr, i, names, rse_threshold, corr_threshold,
                         () if out.converged else ("not judged: the fit did not converge",))
                  for i, p in enumerate(m.params)]
     warnings = [f"not identifiable: {e.name}: " + "; ".join(e.reasons)

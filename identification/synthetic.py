@@ -12,8 +12,7 @@ thrusters. The bench test drives one thruster at alternating +-voltage steps whi
 carriage moves the water past it forwards and backwards, so that it runs in all four quadrants
 (V > 0 / V < 0 with U > 0 / U < 0).
 
-Command line: ``auvjax make-logs`` (:mod:`auvjax.commands.make_logs`) or
-``python -m identification.synthetic`` (the same arguments).
+Command line: ``auvjax make-logs`` (:mod:`auvjax.commands.make_logs`).
 """
 
 from __future__ import annotations
@@ -339,11 +338,3 @@ def _metadata(truth, mode, name, sens, seed, dt, noise_scale, gaps) -> dict:
 def truth_table(truth: Vehicle, paths: Sequence[str]) -> dict[str, float]:
     """{path: value} of the truth vehicle for the given scalar paths."""
     return {p: float(get_value(truth, p)) for p in paths}
-
-
-if __name__ == "__main__":  # pragma: no cover - exercised through the CLI tests
-    import sys
-
-    from auvjax.cli import main
-
-    sys.exit(main(["make-logs", *sys.argv[1:]]))

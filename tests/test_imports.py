@@ -47,3 +47,76 @@ def test_cli_and_configure_fold_loops_and_the_opt_out_holds_everywhere():
     # a user's own setting of the option is kept as it is
     mine = f"--xla_backend_extra_options={OPTION}=4096"
     assert _run(lib, XLA_FLAGS=mine)["flags"] == mine
+
+
+# The layers of docs/architecture.md: a module imports only from its own layer or lower ones,
+# and no private name (a leading underscore) of another module.
+LAYERS = {
+    0: ("auvjax", "auvjax.errors", "auvjax.xla", "auvjax.state", "auvjax.vehicle",
+        "auvjax.kinematics", "auvjax.thruster", "auvjax.esc", "auvjax.dynamics", "auvjax.inputs",
+        "auvjax.integrate", "auvjax.stepsize", "auvjax.postprocess", "auvjax.io",
+        "auvjax.scenarios", "auvjax.bench", "auvjax.hull", "auvjax.metrics", "auvjax.plotting"),
+    1: ("identification", "auvjax.sweep", "auvjax.design", "auvjax.sweep_plots"),
+    2: ("auvjax.calibration", "auvjax.reproduction", "auvjax.reproduction_plots"),
+    3: ("auvjax.commands", "auvjax.cli"),
+}
+
+
+def _layer(module: str):
+    best = None
+    for level, names in LAYERS.items():
+        for n in names:
+            if module == n or (n != "auvjax" and module.startswith(n + ".")):
+                if best is None or len(n) > best[1]:
+                    best = (level, len(n))
+    return None if best is None else best[0]
+
+
+def _modules():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = {}
+    for package in ("auvjax", "identification"):
+        for p in (root / package).rglob("*.py"):
+            parts = p.relative_to(root).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            out[name] = p
+    return out
+
+
+def test_layers_are_acyclic_and_no_private_name_crosses_a_module():
+    import ast
+
+    mods = _modules()
+    assert all(_layer(m) is not None for m in mods), [m for m in mods if _layer(m) is None]
+    bad = []
+    for name, path in sorted(mods.items()):
+        tree = ast.parse(path.read_text())
+        level = _layer(name)
+        aliases = {}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                if not node.module.startswith(("auvjax", "identification")):
+                    continue
+                for a in node.names:
+                    full = f"{node.module}.{a.name}"
+                    target = full if full in mods else node.module
+                    if full in mods:
+                        aliases[a.asname or a.name] = full
+                    if a.name.startswith("_") and not a.name.startswith("__") and target != name:
+                        bad.append(f"{name}: imports the private {node.module}.{a.name}")
+                    if _layer(target) > level:
+                        bad.append(f"{name} (layer {level}) imports {target} ({_layer(target)})")
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.startswith(("auvjax", "identification")):
+                        aliases[a.asname or a.name.split(".")[0]] = a.name
+                        if _layer(a.name) > level:
+                            bad.append(f"{name} (layer {level}) imports {a.name}")
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+                    and node.value.id in aliases and node.attr.startswith("_")
+                    and not node.attr.startswith("__") and aliases[node.value.id] != name):
+                bad.append(f"{name}: uses the private {aliases[node.value.id]}.{node.attr}")
+    assert not bad, "\n".join(sorted(set(bad)))

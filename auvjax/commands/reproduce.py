@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         for r in rows:
             f = r.figure
             print(f"  {f.case:9s} {f.label:40s} seed {f.seed_text:>14s} | ref "
-                  f"{reproduction._mark(r.reference):11s} | cal {reproduction._mark(r.calibrated)}")
+                  f"{reproduction.mark(r.reference):11s} | cal {reproduction.mark(r.calibrated)}")
         print(f"wrote {out / 'README.md'}; runs {t_runs:.1f} s, total "
               f"{time.perf_counter() - t_start:.1f} s")
     return 0

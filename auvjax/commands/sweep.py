@@ -264,7 +264,7 @@ def representatives(vehicle, variants, most: int = 8):
                 rows += [int(hit[0])] if hit.size else []
     rows = list(dict.fromkeys(rows))[:most]
     picked = vals[rows].T
-    return sw._block_vehicle(vehicle, variants.targets, picked), len(rows)
+    return sw.block_vehicle(vehicle, variants.targets, picked), len(rows)
 
 
 def check_sweep_size(args, scenario, vehicle, n_variants: int, n_columns: int, what: str) -> None:

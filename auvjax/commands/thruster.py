@@ -117,7 +117,7 @@ def run_fit(args: argparse.Namespace) -> int:
         atomic_write_text(args.report, json.dumps(report(fit, comparison, args.files), indent=1))
         print(f"wrote {args.report}")
     if args.plot:
-        from auvjax.plotting import plot_bench_sheets
+        from identification.plots import plot_bench_sheets
 
         plot_bench_sheets(points, fit, args.plot)
         print(f"wrote {args.plot}")
