@@ -329,14 +329,11 @@ def rk4_rollout(
     method: str = "rk4",
     solve=None,
     n_explicit: int | None = None,
-    record=None,
 ):
     """Fixed-step RK4 of dx/dt = f(x, u, *args) over N = len(u_half) steps, every k-th state kept.
 
     With ``method="imex"`` the step is :func:`imex_step` instead (``solve`` and ``n_explicit``
-    as it takes them): the same inputs, the same outputs. ``record``, if given, maps a state
-    (S, *batch) to what is kept at each output, (R, *batch): a sweep keeps only what its
-    metrics read (storing every state of a batch costs as much as the steps at k = 1).
+    as it takes them): the same inputs, the same outputs.
 
     Generic (it knows nothing of vehicles) and traceable: no host checks, differentiable in
     every argument. After a step whose state is non-finite (or, with ``theta_index``, whose
@@ -407,33 +404,23 @@ def rk4_rollout(
     if checkpoint:
         one = jax.checkpoint(one)
 
-    rec = (lambda x: x) if record is None else record
-
     def output(carry, u):
         carry, _ = jax.lax.scan(one, carry, u)
-        return carry, rec(carry[0])
+        return carry, carry[0]
 
     if checkpoint == "output":
         output = jax.checkpoint(output)
 
+    shape_u = lambda a: a.reshape((n_steps // k, k, *a.shape[1:]))
+    us = (shape_u(u_full[:-1]), shape_u(u_half), shape_u(u_full[1:]))
     init = (
         x0,
         jnp.zeros(batch, jnp.int32),
         jnp.full(batch, -1, jnp.int32),
         jnp.zeros((), jnp.int32),
     )
-    if k == 1 and checkpoint != "output":  # one step per output: one loop, not two
-        def every(carry, u):
-            carry, _ = one(carry, u)
-            return carry, rec(carry[0])
-
-        (_, code, fail_step, _), xs = jax.lax.scan(every, init,
-                                                   (u_full[:-1], u_half, u_full[1:]))
-    else:
-        shape_u = lambda a: a.reshape((n_steps // k, k, *a.shape[1:]))
-        us = (shape_u(u_full[:-1]), shape_u(u_half), shape_u(u_full[1:]))
-        (_, code, fail_step, _), xs = jax.lax.scan(output, init, us)
-    return jnp.concatenate([rec(x0)[None], xs], axis=0), Status(code, fail_step)
+    (_, code, fail_step, _), xs = jax.lax.scan(output, init, us)
+    return jnp.concatenate([x0[None], xs], axis=0), Status(code, fail_step)
 
 
 def rollout(
