@@ -99,6 +99,8 @@ def sweep_rows(work: Path):
 
     a, f = table("auto.csv"), table("fine.csv")
     diffs = {m: float(np.nanmax(np.abs(a[m] - f[m]))) for m in a if np.all(np.isfinite(a[m]))}
+    rel = {m: float(np.nanmax(np.abs(a[m] - f[m]) / np.maximum(np.abs(f[m]), 1e-300)))
+           for m in a if np.all(np.isfinite(a[m]))}
     # sequential solve_ivp on the numpy model, a few variants, scaled to 4,096
     import jax
 
@@ -118,7 +120,8 @@ def sweep_rows(work: Path):
     ivp_per = (time.perf_counter() - t0) / n_ivp
     return dict(wall_auto_s=wall_auto, wall_1ms_s=wall_1ms, wall_025ms_s=wall_fine,
                 chosen=[ln for ln in out.splitlines() if "chosen" in ln],
-                metric_max_abs_diff_vs_025ms=diffs, solve_ivp_per_variant_s=ivp_per,
+                metric_max_abs_diff_vs_025ms=diffs, metric_max_rel_diff_vs_025ms=rel,
+                solve_ivp_per_variant_s=ivp_per,
                 solve_ivp_4096_s=ivp_per * 4096, speedup_vs_solve_ivp=ivp_per * 4096 / wall_auto)
 
 
