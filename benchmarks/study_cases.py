@@ -39,53 +39,16 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy_model as nm  # noqa: E402
 
+from identification.sensors import load_sensors  # noqa: E402
+
 BASE_RATE = 50.0  # Hz: voltages logged at it; every sensor rate divides it
 FREE = "drag.cd,drag.rotational,thrusters.*.gamma,thrusters.*.dbeta"
 
 
-@dataclass(frozen=True)
-class Sensor:
-    rate: float  # Hz
-    noise: float  # std, channel units
-
-
-# Sensor suites: channel (or per-thruster prefix) -> Sensor.
-SUITES = {
-    # issue 11's first set: depth, AHRS and tachometers at 50 Hz, DVL at 5 Hz, x y at 2 Hz
-    "ahrs-dvl-tach": {
-        "z": Sensor(50, 0.01), "phi": Sensor(50, 0.005), "theta": Sensor(50, 0.005),
-        "psi": Sensor(50, 0.008), "Omega": Sensor(50, 2.0),
-        "u": Sensor(5, 0.01), "v": Sensor(5, 0.01), "w": Sensor(5, 0.01),
-        "x": Sensor(2, 0.05), "y": Sensor(2, 0.05),
-    },
-    # the second: gyros, AHRS at 25 Hz, depth at 10 Hz, motor currents, x y at 1 Hz, no DVL,
-    # no tachometers
-    "gyro-current": {
-        "p": Sensor(50, 0.003), "q": Sensor(50, 0.003), "r": Sensor(50, 0.003),
-        "phi": Sensor(25, 0.005), "theta": Sensor(25, 0.005), "psi": Sensor(25, 0.008),
-        "z": Sensor(10, 0.01), "current": Sensor(25, 0.1),
-        "x": Sensor(1, 0.10), "y": Sensor(1, 0.10),
-    },
-    # the third: gyros and AHRS at 50 Hz, DVL, tachometers, x y at 1 Hz
-    "full": {
-        "p": Sensor(50, 0.002), "q": Sensor(50, 0.002), "r": Sensor(50, 0.002),
-        "phi": Sensor(50, 0.004), "theta": Sensor(50, 0.004), "psi": Sensor(50, 0.006),
-        "z": Sensor(25, 0.01), "u": Sensor(5, 0.01), "v": Sensor(5, 0.01), "w": Sensor(5, 0.01),
-        "Omega": Sensor(25, 2.0), "x": Sensor(1, 0.05), "y": Sensor(1, 0.05),
-    },
-    # sparse: no gyros, no DVL, 2 Hz camera tracking with 2 cm noise, tachometers and currents
-    "camera-tach-current": {
-        "x": Sensor(2, 0.02), "y": Sensor(2, 0.02), "z": Sensor(10, 0.01),
-        "phi": Sensor(10, 0.005), "theta": Sensor(10, 0.005), "psi": Sensor(10, 0.01),
-        "Omega": Sensor(10, 3.0), "current": Sensor(10, 0.1),
-    },
-    # USBL-like 10 Hz position, 2 cm noise; gyros; no thruster feedback
-    "usbl-gyro": {
-        "x": Sensor(10, 0.02), "y": Sensor(10, 0.02), "z": Sensor(10, 0.01),
-        "phi": Sensor(25, 0.005), "theta": Sensor(25, 0.005), "psi": Sensor(25, 0.01),
-        "p": Sensor(25, 0.003), "q": Sensor(25, 0.003), "r": Sensor(25, 0.003),
-    },
-}
+# Sensor suites (channel or per-thruster prefix -> Sensor): the shipped suite files
+# (auvjax/data/sensors/*.toml, identification.sensors).
+SUITES = {name: load_sensors(name, base_rate=BASE_RATE) for name in
+          ("ahrs-dvl-tach", "gyro-current", "full", "camera-tach-current", "usbl-gyro")}
 
 
 # --- vehicles ------------------------------------------------------------------------------

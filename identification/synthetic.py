@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 
 import jax.numpy as jnp
 import numpy as np
@@ -30,6 +29,7 @@ from auvjax.inputs import VoltageProfile
 from auvjax.integrate import simulate
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle, expand_paths, get_value, set_values
+from identification.sensors import Sensor, expand_sensors, load_sensors
 
 __all__ = [
     "Sensor",
@@ -49,28 +49,10 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class Sensor:
-    """A logged channel: sample rate [Hz] and noise standard deviation [channel unit]."""
-
-    rate: float
-    noise: float
-
-
-# Typical small-AUV instrumentation (rates divide the 100 Hz base rate).
-FREE_SENSORS = {
-    "x": Sensor(10, 0.01), "y": Sensor(10, 0.01), "z": Sensor(20, 0.005),  # tracking, depth
-    "phi": Sensor(50, 0.003), "theta": Sensor(50, 0.003), "psi": Sensor(50, 0.005),  # AHRS
-    "u": Sensor(5, 0.005), "v": Sensor(5, 0.005), "w": Sensor(5, 0.005),  # DVL
-    "p": Sensor(100, 0.002), "q": Sensor(100, 0.002), "r": Sensor(100, 0.002),  # gyro
-    "Omega": Sensor(20, 1.0),  # tachometer, each thruster [rad/s]
-    "current": Sensor(20, 0.05),  # motor controller, each thruster [A]
-}
-BENCH_SENSORS = {
-    "Omega": Sensor(100, 0.5),
-    "thrust": Sensor(100, 0.05),  # load cell [N]
-    "current": Sensor(100, 0.05),
-}
+# Typical small-AUV instrumentation and a bench (rates divide the 100 Hz base rate): the
+# shipped suites auvjax/data/sensors/typical.toml and bench.toml.
+FREE_SENSORS = load_sensors("typical")
+BENCH_SENSORS = load_sensors("bench", mode="bench")
 
 # Manoeuvres, 1 s at rest first; every breakpoint on the 100 Hz log grid.
 _ZIGZAG_LEVELS = [(10.0, 4.0), (4.0, 10.0)]
@@ -144,17 +126,6 @@ def perturbed_vehicle(vehicle: Vehicle, values: Mapping[str, float] | None = Non
         for p in expand_paths(vehicle, pattern):
             flat[p] = v
     return set_values(vehicle, flat)
-
-
-def _expand_sensors(sensors: Mapping[str, Sensor], thrusters: Sequence[int]) -> dict:
-    out = {}
-    for name, s in sensors.items():
-        if name in ("Omega", "Ua", "thrust", "current"):
-            for k in thrusters:
-                out[f"{name}{k + 1}"] = s
-        else:
-            out[name] = s
-    return out
 
 
 def degrade(
@@ -233,7 +204,7 @@ def make_free_log(
     out_dt = 1.0 / rate
     traj = simulate(truth, profile, sc.duration, dt, out_dt, sc.initial_state(truth))
     out = postprocess.outputs(truth, traj)
-    sens = _expand_sensors(FREE_SENSORS if sensors is None else sensors, range(n))
+    sens = expand_sensors(FREE_SENSORS if sensors is None else sensors, range(n))
     rng = np.random.default_rng(seed)
     meas = degrade(t, out, sens, rng, gaps=gaps, noise_scale=noise_scale)
     columns = {"t": t, **{f"V{k + 1}": logged_v[:, k] for k in range(n)}, **meas}
@@ -305,7 +276,7 @@ def make_bench_log(
     inputs = BenchInputs.sampled(t, V[:, None], U[:, None])
     traj = simulate_bench(truth, (thruster,), inputs, duration, dt, 1.0 / rate)
     out = bench_outputs(truth, traj)
-    sens = _expand_sensors(BENCH_SENSORS if sensors is None else sensors, (thruster,))
+    sens = expand_sensors(BENCH_SENSORS if sensors is None else sensors, (thruster,))
     rng = np.random.default_rng(seed)
     meas = degrade(t, out, sens, rng, gaps=gaps, noise_scale=noise_scale, quiet_start=0.5)
     j = thruster + 1

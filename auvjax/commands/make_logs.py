@@ -29,6 +29,12 @@ def register(sub) -> None:
     p.add_argument("--bench", action="append", default=[], metavar="THRUSTER",
                    help="also a four-quadrant bench log of this thruster (name or 1-based "
                    "number); repeatable")
+    p.add_argument("--sensors", default="typical", metavar="SUITE",
+                   help="sensor suite of the free-swimming logs: a shipped name (typical, "
+                   "ahrs-dvl-tach, gyro-current, full, camera-tach-current, usbl-gyro) or a "
+                   "suite TOML file (default typical)")
+    p.add_argument("--bench-sensors", default="bench", metavar="SUITE",
+                   help="sensor suite of the bench logs (default bench)")
     p.add_argument("--unperturbed", action="store_true",
                    help="the truth is VEHICLE as it is (default: the standard perturbation)")
     common.add_set_argument(p)
@@ -63,7 +69,13 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--{name}: must be a positive number, got {v!r}")
     if args.gaps < 0:
         raise UserError("--gaps must be >= 0")
+    from identification.sensors import load_sensors
+
     base = load_vehicle(args.vehicle)
+    # rates must divide the logs' 100 Hz row rate (synthetic.make_free_log's base rate)
+    sensors = load_sensors(args.sensors, base.n_thrusters, "free", base_rate=100.0)
+    bench_sensors = (load_sensors(args.bench_sensors, mode="bench", base_rate=100.0)
+                     if args.bench else None)
     perturbed = {} if args.unperturbed else synthetic.perturbation(base)
     if args.set:
         perturbed.update(common.parse_assignments(base, args.set))
@@ -101,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     logs = []
     for i, name in enumerate(names):
         cols, meta, order = synthetic.make_free_log(
-            truth, name, seed=args.seed + i, dt=args.dt, gaps=args.gaps,
+            truth, name, seed=args.seed + i, sensors=sensors, dt=args.dt, gaps=args.gaps,
             noise_scale=args.noise_scale,
         )
         logs.append((out / f"{name}.csv", (cols, meta, order),
@@ -109,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
     for j, k in enumerate(bench):
         cols, meta, order = synthetic.make_bench_log(
             truth, k, seed=args.seed + 100 + j, duration=args.bench_duration, dt=args.dt,
-            gaps=args.gaps, noise_scale=args.noise_scale,
+            sensors=bench_sensors, gaps=args.gaps, noise_scale=args.noise_scale,
         )
         logs.append((out / f"bench-{truth.thrusters[k].name}.csv", (cols, meta, order),
                      f"{args.bench_duration:g} s; quadrants {meta['quadrants']}"))
