@@ -161,7 +161,7 @@ def test_console_script_runs(tmp_path):
 
 
 @pytest.mark.parametrize("command", ["simulate", "sweep", "optimize", "fit", "estimate",
-                                     "make-logs", "reproduce", "calibrate", "thruster"])
+                                     "make-logs", "reproduce", "calibrate", "thruster", "plan"])
 def test_every_command_prints_its_help(command, capsys):
     with pytest.raises(SystemExit) as exc:
         main([command, "--help"])
