@@ -34,6 +34,7 @@ def _targets(values=None):
     ]
 
 
+@pytest.mark.slow
 def test_features_equal_the_post_processed_run(auviking):
     sc = DIVE
     veh = auviking
@@ -88,6 +89,7 @@ def test_bad_problem_setups_fail_before_compute(auviking):
         fit_features(auviking, RUNS, _targets(), "body.buoyancy", fitted=["bogus"])
 
 
+@pytest.mark.slow
 def test_jacobian_matches_central_differences(auviking):
     free = ["body.buoyancy", "thrusters.*.cl_max", "body.center_of_buoyancy[2]"]
     space = ParameterSpace(auviking, free, tie=["thrusters.*.cl_max"])
@@ -103,6 +105,7 @@ def test_jacobian_matches_central_differences(auviking):
         np.testing.assert_allclose(J[:, j], fd, rtol=2e-5, atol=1e-8 * np.abs(f).max())
 
 
+@pytest.mark.slow
 def test_fit_recovers_known_coefficients(auviking):
     truth = set_values(auviking, {"body.buoyancy": 313.92 + 2.0,
                                   **{p: 0.38 for p in expand_paths(auviking, "thrusters.*.cl_max")},
@@ -142,6 +145,7 @@ def test_fit_recovers_known_coefficients(auviking):
                      progress=None)
 
 
+@pytest.mark.slow
 def test_links_mirror_a_fitted_path_and_sensitivity_is_relative(auviking):
     links = {"thrusters.starboard.position[1]": ("thrusters.port.position[1]", -1.0)}
     space = ParameterSpace(auviking, "thrusters.port.position[1]")

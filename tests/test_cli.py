@@ -26,6 +26,7 @@ def read_log(path):
     return meta, header, data
 
 
+@pytest.mark.slow
 def test_simulate_writes_log_and_plot(tmp_path, capsys):
     out, png = tmp_path / "s.csv", tmp_path / "s.png"
     rc = main(["simulate", "--scenario", "surge", "--duration", "2", "--out", str(out),
@@ -45,6 +46,7 @@ def test_simulate_writes_log_and_plot(tmp_path, capsys):
     assert "top speed" in printed and f"wrote {out}" in printed
 
 
+@pytest.mark.slow
 def test_log_matches_the_library(tmp_path, auviking):
     from auvjax import BUILTIN_SCENARIOS, outputs, simulate
 
@@ -151,6 +153,7 @@ def test_failed_run_is_a_one_line_error_and_writes_nothing(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_console_script_runs(tmp_path):
     exe = [sys.executable, "-m", "auvjax.cli"]
     res = subprocess.run(exe + ["simulate", "--scenario", "turn", "--duration", "0.5",

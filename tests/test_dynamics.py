@@ -187,6 +187,7 @@ def test_kinetic_energy_conserved_without_drag_thrusters_or_restoring_moment():
     assert abs(float(x[state.ANGLES][1])) < 1.5  # it tumbled but stayed clear of the singularity
 
 
+@pytest.mark.slow
 def test_derivative_is_finite_with_finite_gradients_at_rest():
     """All-zero state (props stopped, no flow): value 0, and d/dx, d/dparams finite and equal to
     central finite differences (the plain sqrt / atan2 would give NaN here).
@@ -213,6 +214,7 @@ def test_derivative_is_finite_with_finite_gradients_at_rest():
     assert 5 < err[0] / err[1] < 20 and 5 < err[1] / err[2] < 20
 
 
+@pytest.mark.slow
 def test_full_jacobian_matches_finite_differences_at_a_moving_state():
     x = body_state(u=(0.4, 0.1, -0.2), omega=(0.1, -0.3, 0.2), angles=(0.2, -0.4, 0.7),
                    thr=(0.8, 120.0, -0.3, -60.0, 0.2, 40.0))
@@ -224,6 +226,7 @@ def test_full_jacobian_matches_finite_differences_at_a_moving_state():
     np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_batch_last_equals_per_sample_and_vmap():
     rng = np.random.default_rng(3)
     X = jnp.asarray(

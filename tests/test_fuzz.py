@@ -801,6 +801,7 @@ def run_all(all_cases: list[Case], tmp_path: Path, capsys) -> int:
     return len(all_cases)
 
 
+@pytest.mark.slow
 def test_generated_bad_inputs_are_refused_in_one_line(tmp_path, capsys, no_compute):
     """168 generated bad inputs (seed 16), none compiled: all refused before compute."""
     batch = cases(FAST_COUNT, SEED)

@@ -148,6 +148,7 @@ def _flat(dims):
     return jnp.concatenate([jnp.ravel(a) for a in hc])
 
 
+@pytest.mark.slow
 def test_gradients_match_finite_differences():
     dims = jnp.asarray(BOX)
     J = jax.jacfwd(_flat)(dims)
@@ -295,6 +296,7 @@ def test_bad_thrusters_file_names_file_and_key(tmp_path, text, message):
 AUVIKING_ARGS = ["estimate", "--box", "0.5969", "0.4445", "0.14605", "--mass", "32"]
 
 
+@pytest.mark.slow
 def test_cli_writes_a_file_that_loads_and_simulates(tmp_path, capsys):
     out = tmp_path / "v.toml"
     assert main([*AUVIKING_ARGS, "--out", str(out)]) == 0

@@ -88,6 +88,7 @@ def noisy_free(tmp_path_factory, truth, auviking):
     return res, folder
 
 
+@pytest.mark.slow
 def test_noisy_free_fit_within_three_standard_errors(noisy_free, truth):
     res, _ = noisy_free
     assert res.converged, res.message
@@ -114,6 +115,7 @@ def test_noisy_free_fit_within_three_standard_errors(noisy_free, truth):
     assert f.fit_percent > 90
 
 
+@pytest.mark.slow
 def test_noise_free_fit_recovers_to_1e4(noisy_free, truth, auviking):
     res, folder = noisy_free
     logs = _free_logs(folder, truth, auviking, 0.0)
@@ -133,6 +135,7 @@ def test_noise_free_fit_recovers_to_1e4(noisy_free, truth, auviking):
         assert e.value == pytest.approx(cmp[e.name]["truth"], rel=1e-4), e.name
 
 
+@pytest.mark.slow
 def test_start_fifty_percent_off_converges(noisy_free, truth, auviking):
     res, _ = noisy_free
     start = {e.name: (1.5 if i % 2 else 0.5) * e.value for i, e in enumerate(res.estimates)}
@@ -166,6 +169,7 @@ def shooting_problem(tmp_path_factory, shoot_truth, auviking):
     return prob, logs, space, settings
 
 
+@pytest.mark.slow
 def test_normal_equations_match_finite_differences(shooting_problem):
     """J^T J and J^T r from the compressed forward-mode Jacobian against central differences
     of the residual: along every vehicle-parameter column, free initial states of both logs,
@@ -203,6 +207,7 @@ def test_normal_equations_match_finite_differences(shooting_problem):
                                atol=2e-6 * np.abs(proj_fd).max())
 
 
+@pytest.mark.slow
 def test_multiple_shooting_recovers_truth_and_closes_the_gaps(shooting_problem, shoot_truth,
                                                               auviking):
     prob, logs, space, settings = shooting_problem
@@ -241,6 +246,7 @@ def bench_fit(bench_log, auviking):
                settings=Settings(dt=DT_BENCH, piece=2.0), progress=None)
 
 
+@pytest.mark.slow
 def test_bench_log_recovers_gamma_and_dbeta(bench_fit, bench_truth, bench_log):
     assert "V-U-" in open(bench_log).read()  # the log states its quadrants
     res = bench_fit
@@ -253,6 +259,7 @@ def test_bench_log_recovers_gamma_and_dbeta(bench_fit, bench_truth, bench_log):
         assert abs(cmp[name]["error_in_std_errors"]) < 3.0
 
 
+@pytest.mark.slow
 def test_bench_from_fifty_percent_off_and_bfgs_agrees(bench_fit, auviking):
     res = bench_fit
     start = {"thrusters.port.gamma": 0.5 * res.estimates[0].value,
@@ -269,6 +276,7 @@ def test_bench_from_fifty_percent_off_and_bfgs_agrees(bench_fit, auviking):
         assert b.std_error == pytest.approx(a.std_error, rel=1e-3)
 
 
+@pytest.mark.slow
 def test_dense_jacobian_matches_finite_differences(bench_fit):
     prob = bench_fit.problem
     w = prob.weights(bench_fit.noise)
@@ -285,6 +293,7 @@ def test_dense_jacobian_matches_finite_differences(bench_fit):
         np.testing.assert_allclose(np.asarray(J[:, i]), fd, atol=1e-6 * np.abs(fd).max())
 
 
+@pytest.mark.slow
 def test_samples_between_steps_are_interpolated_to_fourth_order(tmp_path, bench_truth, auviking):
     """Voltages logged every 10 ms (on the 2 ms RK4 grid), measurements at the 5 ms rows in
     between (2.5 steps from a grid point): at the true parameters the cubic interpolation
@@ -332,6 +341,7 @@ def test_failed_simulation_gives_no_nan_and_is_reported(bench_fit):
 # Command line
 
 
+@pytest.mark.slow
 def test_fit_cli_writes_report_vehicle_and_figures(tmp_path, bench_log, monkeypatch, bench_truth):
     monkeypatch.setenv("AUVJAX_CACHE_DIR", "")
     truth_path = tmp_path / "truth.toml"

@@ -59,6 +59,7 @@ def test_multirate_voltage_is_linear_between_its_own_samples(tmp_path, auviking)
     np.testing.assert_allclose(v[:, 1], [2.0, 4.0, 6.0])
 
 
+@pytest.mark.slow
 def test_simulate_log_reads_back(tmp_path, auviking, seed_runs):
     """A log written the way ``auvjax simulate --out`` writes it is a valid free-mode log."""
     _, traj, out = seed_runs["turn"]
@@ -194,6 +195,7 @@ def test_bad_parameter_specs(auviking, kw, match):
 @pytest.mark.parametrize(
     "V, U", [(12.0, 0.0), (8.0, 0.6), (8.0, -0.6), (-10.0, 0.5), (-10.0, -0.5)]
 )
+@pytest.mark.slow
 def test_bench_steady_state_is_the_thruster_equilibrium(auviking, V, U):
     """Held at constant voltage and inflow, the bench run settles where Uadot = Omegadot = 0
     (model.md thruster equations), the point thruster.bollard solves for by Newton."""

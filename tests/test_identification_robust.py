@@ -86,6 +86,7 @@ def no_gyro_fit(no_gyro_logs):
     return fit(vehicle, logs, FREE, progress=None), truth, logs
 
 
+@pytest.mark.slow
 def test_no_gyros_two_hz_position_default_fit_reaches_truth(no_gyro_fit):
     result, truth, _ = no_gyro_fit
     _check(result, truth)
@@ -95,6 +96,7 @@ def test_no_gyros_two_hz_position_default_fit_reaches_truth(no_gyro_fit):
     assert {c.channel for c in result.checks} >= {"x", "y", "z", "u", "Omega1"}
 
 
+@pytest.mark.slow
 def test_start_twice_off_on_every_coefficient(no_gyro_fit):
     result0, truth, logs = no_gyro_fit
     start = {e.name: 2.0 * e.initial for e in result0.estimates}
@@ -105,6 +107,7 @@ def test_start_twice_off_on_every_coefficient(no_gyro_fit):
         assert a.value == pytest.approx(b.value, abs=0.1 * b.std_error)
 
 
+@pytest.mark.slow
 def test_gyros_and_currents_without_dvl_or_tachometers(gyro_current_logs):
     vehicle, truth, paths = gyro_current_logs
     logs = [read_log(p, vehicle) for p in paths]
@@ -112,6 +115,7 @@ def test_gyros_and_currents_without_dvl_or_tachometers(gyro_current_logs):
     _check(result, truth)
 
 
+@pytest.mark.slow
 def test_misfit_is_reported_per_log_and_channel(no_gyro_fit):
     """A wrong, fixed coefficient (the sway drag 2x off) leaves residuals the noise cannot
     explain: the report names the log and channel instead of raising the noise to match."""
@@ -129,6 +133,7 @@ def test_misfit_is_reported_per_log_and_channel(no_gyro_fit):
     assert result.noise["v"] == pytest.approx(result0.noise["v"])
 
 
+@pytest.mark.slow
 def test_unconverged_fit_is_loud(no_gyro_logs, tmp_path, capsys):
     """One iteration: exit status 1, NOT converged in the header and the report, the reason and
     what to try, and no identifiability verdicts issued as if at the optimum."""

@@ -13,6 +13,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from auvjax.xla import OPTION
 
 
@@ -32,6 +34,7 @@ def test_import_leaves_the_environment_unchanged():
     assert res["same"] is True
 
 
+@pytest.mark.slow
 def test_cli_and_configure_fold_loops_and_the_opt_out_holds_everywhere():
     cli = ("import json, os\nfrom auvjax.cli import main\n"
            "try:\n    main(['fit', '--help'])\nexcept SystemExit:\n    pass\n"

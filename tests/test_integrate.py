@@ -24,6 +24,7 @@ from auvjax import (
 SURGE_PROFILE = VoltageProfile.piecewise_linear({0: [(0, 0), (5, 12)], 1: [(0, 0), (5, 9)]}, 3)
 
 
+@pytest.mark.slow
 def test_rk4_error_falls_16x_when_dt_halves(auviking):
     """Fourth order: a 2 s manoeuvre (smooth inputs, all axes excited) at dt, dt/2 vs dt/16."""
     prof = VoltageProfile.piecewise_linear(
@@ -37,6 +38,7 @@ def test_rk4_error_falls_16x_when_dt_halves(auviking):
     assert 12 < e1 / e2 < 20, (e1, e2)
 
 
+@pytest.mark.slow
 def test_jit_equals_no_jit(auviking):
     x = state.zeros(3).at[state.VEL].set(jnp.array([0.3, 0.1, -0.05])).at[12:].set(
         jnp.array([0.5, 100.0, -0.2, -50.0, 0.1, 20.0]))
@@ -47,6 +49,7 @@ def test_jit_equals_no_jit(auviking):
     np.testing.assert_allclose(jitted, plain, rtol=1e-13, atol=1e-13)
 
 
+@pytest.mark.slow
 def test_vmap_of_step_over_states_and_vehicles_equals_a_loop(auviking):
     rng = np.random.default_rng(5)
     X = jnp.asarray(rng.normal(size=(4, 18)) * 0.2)
@@ -61,6 +64,7 @@ def test_vmap_of_step_over_states_and_vehicles_equals_a_loop(auviking):
         np.testing.assert_allclose(out[b], one, rtol=1e-13, atol=1e-13)
 
 
+@pytest.mark.slow
 def test_batch_last_rollout_equals_single_runs(auviking):
     heights = jnp.array([-0.05, -0.0254, 0.0])
     bv = batch_vehicle(auviking, {"drag.cp_pos[0][2]": heights})
@@ -74,6 +78,7 @@ def test_batch_last_rollout_equals_single_runs(auviking):
         np.testing.assert_allclose(xs[:, :, b], tr.x, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_trajectory_grid_and_voltages(auviking):
     tr = simulate(auviking, SURGE_PROFILE, 1.0, 0.01, 0.05)
     np.testing.assert_allclose(tr.t, np.arange(21) * 0.05, atol=1e-15)
@@ -85,6 +90,7 @@ def test_trajectory_grid_and_voltages(auviking):
     np.testing.assert_allclose(full.x[::5], tr.x, rtol=1e-14, atol=1e-14)
 
 
+@pytest.mark.slow
 def test_float32_follows_float64(auviking):
     prof = BUILTIN_SCENARIOS["surge"].profile(auviking)
     a = simulate(auviking, prof, 10.0, 1e-3, 0.1)
@@ -141,6 +147,7 @@ def test_bad_inputs(auviking):
         simulate(auviking, SURGE_PROFILE, 1.0, 0.01, x0=state.zeros(3).at[0].set(math.nan))
 
 
+@pytest.mark.slow
 def test_gradient_through_rollout_matches_finite_differences(auviking):
     """d(depth and pitch over 3 s)/d(cd, cp height, gamma, dbeta) in float64, reverse mode
     (checkpointed step) and forward mode, against central differences."""
@@ -166,6 +173,7 @@ def test_gradient_through_rollout_matches_finite_differences(auviking):
     assert np.all(np.isfinite(g))
 
 
+@pytest.mark.slow
 def test_stage_loop_equals_unrolled_rk4(auviking):
     """rk4_rollout with RK4's stages as a loop is the same method as the unrolled step, for the
     vehicle model and the bench model, failures included."""

@@ -59,6 +59,7 @@ def test_committed_notebook_is_the_built_one_with_outputs(name):
     assert not quick, f"{name}: committed from a quick-mode run"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_notebook_runs_top_to_bottom(name):
     """Executes it (not saved) in a kernel of this interpreter; any cell error fails with

@@ -54,6 +54,7 @@ def fitted(tmp_path_factory):
     return start, truth, fit(start, logs, FREE, progress=None)
 
 
+@pytest.mark.slow
 def test_predicted_standard_errors_are_what_the_fit_reports(fitted):
     start, truth, result = fitted
     assert result.converged and not result.misfit
@@ -75,6 +76,7 @@ def test_predicted_standard_errors_are_what_the_fit_reports(fitted):
     assert pr2.log_det == pytest.approx(pr.log_det + len(pr.estimates) * np.log(2), abs=0.05)
 
 
+@pytest.mark.slow
 def test_plan_cli_prints_and_reports(tmp_path, capsys):
     sc_file = tmp_path / "spin.toml"
     sc_file.write_text('name = "spin"\nduration = 6.0\n[voltages]\n'

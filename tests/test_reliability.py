@@ -186,6 +186,7 @@ MASS = "body.mass"
 TINY = BUILTIN_SCENARIOS["surge"].with_times(0.05)
 
 
+@pytest.mark.slow
 def test_killed_new_sweep_keeps_the_old_file_and_resumes(auviking, tmp_path):
     """One compiled program (16 variants, blocks of 8, 1 device) for every sweep here."""
     old = sw.parse_vary(auviking, [f"{MASS}=30:34:16"])
@@ -219,6 +220,7 @@ def test_killed_new_sweep_keeps_the_old_file_and_resumes(auviking, tmp_path):
     assert a == b
 
 
+@pytest.mark.slow
 def test_cli_resume_with_another_chunk_is_the_same_sweep(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("AUVJAX_CACHE_DIR", "")
     out = tmp_path / "s.csv"
@@ -245,6 +247,7 @@ def test_fit_refuses_a_three_row_log(tmp_path, capsys, no_compute):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["short.csv"]
 
 
+@pytest.mark.slow
 def test_fit_noise_given_lets_a_short_channel_through(tmp_path, capsys, monkeypatch):
     log = write_free_log(tmp_path / "log.csv", rows=10, channels=("z",))
 
@@ -259,6 +262,7 @@ def test_fit_noise_given_lets_a_short_channel_through(tmp_path, capsys, monkeypa
     one_line_error(capsys, "reached the fit")
 
 
+@pytest.mark.slow
 def test_fit_never_writes_a_vehicle_the_checks_refuse(tmp_path, capsys, monkeypatch, auviking):
     import identification.report
 
@@ -438,6 +442,7 @@ CACHE_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_corrupt_cache_entry_is_rewritten(tmp_path):
     cache = tmp_path / "xla"
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"} | {
@@ -519,6 +524,7 @@ def test_noise_scale_must_be_non_negative(tmp_path, capsys, no_compute):
     one_line_error(capsys, "--noise-scale", "must be a number >= 0 (0: noise-free)")
 
 
+@pytest.mark.slow
 def test_optimize_failed_start_exits_1(capsys, monkeypatch):
     """The real optimiser up to its start, with the compiled objective replaced by one whose
     run of the starting design failed (status code 1)."""
@@ -573,6 +579,7 @@ def test_estimate_refuses_a_cb_outside_the_box(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_implausible_voltage_and_current_are_warned_about(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("AUVJAX_CACHE_DIR", "")
     sc = tmp_path / "kv.toml"

@@ -14,6 +14,7 @@ def reproduced():
     return reproduction.reproduce(progress=None)
 
 
+@pytest.mark.slow
 def test_every_seed_figure_has_a_row(reproduced):
     rows, runs, vehicles = reproduced
     assert {r.figure.case for r in rows} == {"dive", "surge", "surge_2in", "turn"}
@@ -28,6 +29,7 @@ def test_every_seed_figure_has_a_row(reproduced):
                 assert cell.ok == (abs(cell.value - r.figure.seed) <= 0.1 * abs(r.figure.seed))
 
 
+@pytest.mark.slow
 def test_table_values_are_the_simulated_ones(reproduced):
     rows, runs, vehicles = reproduced
     by = {r.figure.label: r for r in rows}
@@ -63,6 +65,7 @@ def test_drag_evidence_for_the_seed_surge_thrust(reproduced):
     assert k * 0.7**2 / 2 == pytest.approx(8.5, abs=0.05)  # 0.7 m/s: 2 x 8.5 N
 
 
+@pytest.mark.slow
 def test_reproduce_command_writes_table_and_figures(tmp_path, capsys):
     out = tmp_path / "repro"
     assert main(["reproduce", "--out", str(out), "--dpi", "40", "--quiet"]) == 0

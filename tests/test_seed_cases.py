@@ -16,6 +16,7 @@ def test_dive_goes_down_and_nothing_else_moves(seed_runs):
         assert np.abs(out[ch]).max() < 1e-12, ch
 
 
+@pytest.mark.slow
 def test_dive_terminal_speed_is_the_force_balance(seed_runs):
     """At 30 s: vertical thrust (the thruster in steady state with inflow w) = 1/2 rho A Cd w^2."""
     veh, _, out = seed_runs["dive"]

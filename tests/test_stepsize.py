@@ -57,6 +57,7 @@ def surge10(auviking):
     return sc.profile(auviking), 6.0
 
 
+@pytest.mark.slow
 def test_imex_matches_rk4_at_1ms_and_is_stable_where_rk4_is_not(auviking, surge10):
     prof, T = surge10
     ref = _pose(simulate(auviking, prof, T, 2.5e-4, 0.1))
@@ -73,26 +74,28 @@ def test_imex_matches_rk4_at_1ms_and_is_stable_where_rk4_is_not(auviking, surge1
     assert 8 < ratio < 40
 
 
+@pytest.mark.slow
 def test_imex_gradient_matches_finite_differences_and_is_finite_at_rest(auviking):
     dt, N = 0.05, 30
+
+    @jax.jit
+    def loss(p, vf, vh):
+        v = set_values(auviking, {"drag.cd[0]": p[0], "thrusters.port.gamma": p[1],
+                                  "thrusters.vertical.dbeta": p[2]})
+        xs, _ = integrate.rollout(v, jnp.zeros(18), vf, vh, dt, 1, method="imex")
+        return jnp.sum(xs[:, 6:12] ** 2) + 1e-4 * jnp.sum(xs[:, 12:] ** 2)
+
+    grad, jac = jax.jit(jax.grad(loss)), jax.jit(jax.jacfwd(loss))
     for volts in (0.0, 6.0):
         prof = VoltageProfile(jnp.array([0.0, 0.5, 1.5]),
                               jnp.array([[0, 0, 0], [volts, -volts, volts],
                                          [volts, 0.5 * volts, -volts]], dtype=jnp.float64))
         vf, vh = integrate._host_stage_voltages(prof, dt, N, jnp.float64)
-
-        def loss(p, vf=vf, vh=vh):
-            v = set_values(auviking, {"drag.cd[0]": p[0], "thrusters.port.gamma": p[1],
-                                      "thrusters.vertical.dbeta": p[2]})
-            xs, _ = integrate.rollout(v, jnp.zeros(18), vf, vh, dt, 1, method="imex")
-            return jnp.sum(xs[:, 6:12] ** 2) + 1e-4 * jnp.sum(xs[:, 12:] ** 2)
-
-        loss = jax.jit(loss)
         p = jnp.array([0.9, 1.1, 0.9])
-        g_rev, g_fwd = jax.jit(jax.grad(loss))(p), jax.jit(jax.jacfwd(loss))(p)
+        g_rev, g_fwd = grad(p, vf, vh), jac(p, vf, vh)
         assert np.all(np.isfinite(g_rev)) and np.all(np.isfinite(g_fwd))
-        fd = np.array([(loss(p.at[i].add(1e-6)) - loss(p.at[i].add(-1e-6))) / 2e-6
-                       for i in range(3)])
+        fd = np.array([(loss(p.at[i].add(1e-6), vf, vh) - loss(p.at[i].add(-1e-6), vf, vh))
+                       / 2e-6 for i in range(3)])
         scale = max(np.max(np.abs(fd)), 1e-12)
         assert np.max(np.abs(np.asarray(g_rev) - fd)) <= 1e-5 * scale + 1e-12
         assert np.max(np.abs(np.asarray(g_fwd) - np.asarray(g_rev))) <= 1e-9 * scale + 1e-12
@@ -106,6 +109,7 @@ def _true_error(vehicle, prof, T, choice, interval):
     return np.max(np.abs(got[:, :3] - ref[:, :3])), np.max(np.abs(got[:, 3:] - ref[:, 3:]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,method", [("turn", "imex"), ("surge", "rk4")])
 def test_chosen_step_meets_its_tolerance(auviking, name, method):
     sc = BUILTIN[name]
@@ -121,6 +125,7 @@ def test_chosen_step_meets_its_tolerance(auviking, name, method):
     assert ch.error_pos >= 0.2 * e_pos and ch.error_ang >= 0.2 * e_ang
 
 
+@pytest.mark.slow
 def test_rk4_step_keeps_clear_of_the_stability_limit_near_it(auviking):
     # 24 V doubles the motor speed: the thrusters' fastest eigenvalue grows, RK4's limit drops
     prof = VoltageProfile.piecewise_linear({0: ((0.0, 0.0), (1.0, 24.0)),
@@ -138,6 +143,7 @@ def test_rk4_step_keeps_clear_of_the_stability_limit_near_it(auviking):
         simulate(auviking, prof, T, over, interval)
 
 
+@pytest.mark.slow
 def test_unreachable_tolerance_says_so(auviking):
     prof = BUILTIN["turn"].profile(auviking)
     with pytest.raises(stepsize.StepError, match="no step down to .* meets the accuracy target"):

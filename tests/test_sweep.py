@@ -125,6 +125,7 @@ def test_glob_sets_every_match_and_a_direction_is_renormalised(auviking):
 # Rows against single simulations
 
 
+@pytest.mark.slow
 def test_rows_equal_single_simulations(auviking, grid4, surge4):
     res, _ = surge4
     assert res.ok.all() and res.computed == 4 and res.steps == 2000
@@ -138,6 +139,7 @@ def test_rows_equal_single_simulations(auviking, grid4, surge4):
     assert z[0] > 0 and z[1] > 0 and z[2] < 0 and z[3] < 0
 
 
+@pytest.mark.slow
 def test_turn_rows_give_roll_yaw_and_radius(auviking, grid4, tmp_path):
     res = sw.sweep(auviking, TURN, grid4, block=BLOCK)
     for i in (0, 3):
@@ -147,6 +149,7 @@ def test_turn_rows_give_roll_yaw_and_radius(auviking, grid4, tmp_path):
         assert_metrics_match(res, i, ref)
 
 
+@pytest.mark.slow
 def test_failed_variant_has_its_reason_and_the_rest_complete(auviking, tmp_path):
     # Full thrust 1 m above the CG pitches the vehicle over (the Euler singularity) in 1 s.
     var = sw.table(auviking, {H: [0.0, -1.0, -0.02], CP: [-0.0254, -0.0254, -0.0254]})
@@ -169,6 +172,7 @@ def test_failed_variant_has_its_reason_and_the_rest_complete(auviking, tmp_path)
         assert_metrics_match(res, i, metric_reference(veh, traj))
 
 
+@pytest.mark.slow
 def test_non_finite_variant_is_failed_with_its_time(auviking, tmp_path):
     # A motor gain of 1e308 V^-1 s^-2 overflows Omega within the first step that has a voltage.
     var = sw.table(auviking, {"thrusters.port.K2": [1107.5, 1e308]})
@@ -234,6 +238,7 @@ def test_metric_definitions_on_known_trajectories(auviking):
     assert float(m["peak_current"]) == pytest.approx(max(abs(I1), abs(I2)), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_metrics_at_rest_are_finite_with_finite_gradients(auviking):
     import jax
 
@@ -250,6 +255,7 @@ def test_metrics_at_rest_are_finite_with_finite_gradients(auviking):
 # User metrics
 
 
+@pytest.mark.slow
 def test_user_metrics_see_each_variant_and_its_vehicle(auviking, grid4):
     def mean_pitch2(traj, vehicle):
         return jnp.mean(traj.x[:, 10] ** 2)
@@ -347,6 +353,7 @@ def test_resume_refuses_a_file_of_another_sweep(auviking, grid4, surge4):
 # The CLI
 
 
+@pytest.mark.slow
 def test_cli_grid_table_and_plots(tmp_path, capsys):
     out, png = tmp_path / "g.csv", tmp_path / "g.png"
     args = [
@@ -433,6 +440,7 @@ def test_metric_functions_load_from_a_file_or_a_module(tmp_path):
         user_metrics([f"p2={f}:pitch2", f"p2={f}:pitch2"])
 
 
+@pytest.mark.slow
 def test_cli_resume_prints_nothing_left(tmp_path, capsys):
     out = tmp_path / "r.csv"
     args = [

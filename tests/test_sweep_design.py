@@ -57,6 +57,7 @@ def turn_problem(vehicle):
     return ds._problem(vehicle, TURN, variables, ds.objective(ALL_TERMS), 89.0)
 
 
+@pytest.mark.slow
 def test_objective_terms_equal_their_definitions(vehicle, turn_problem):
     p = [0.01, 0.042]
     J, code = turn_problem.value(p)
@@ -74,6 +75,7 @@ def test_objective_terms_equal_their_definitions(vehicle, turn_problem):
     assert J == pytest.approx(want, rel=1e-10)
 
 
+@pytest.mark.slow
 def test_gradient_matches_central_differences(turn_problem):
     p = np.array([0.01, 0.042])
     J, g = turn_problem.value_and_grad(p)
@@ -86,6 +88,7 @@ def test_gradient_matches_central_differences(turn_problem):
     assert J == pytest.approx(turn_problem.value(p)[0], rel=1e-13)
 
 
+@pytest.mark.slow
 def test_gradient_is_finite_from_rest_at_zero_offsets(vehicle):
     # At h = 0 the pitch moment vanishes by symmetry; every derivative must still be a number.
     variables = ds.parse_design(vehicle, [f"{H}=-0.05:0.05:0.0", "thrusters.port.radius=0.03:0.05"])
@@ -103,6 +106,7 @@ def height_problem(vehicle):
     return variables, fn, res, grid
 
 
+@pytest.mark.slow
 def test_optimiser_beats_the_grid_with_fewer_simulations(vehicle, height_problem):
     variables, fn, res, grid = height_problem
     assert res.success and res.code == 0
@@ -126,6 +130,7 @@ def test_optimiser_beats_the_grid_with_fewer_simulations(vehicle, height_problem
     assert grid.objective[i] == pytest.approx(grid.best_objective, rel=1e-9)
 
 
+@pytest.mark.slow
 def test_optimize_cli_writes_vehicle_and_plot(height_problem, tmp_path, capsys):
     _, _, res, grid = height_problem
     scenario = tmp_path / "fast.toml"

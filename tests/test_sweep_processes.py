@@ -76,6 +76,7 @@ def one_device_file(tmp_path_factory, cache):
     return out
 
 
+@pytest.mark.slow
 def test_two_devices_write_the_same_file_as_one(one_device_file, tmp_path, cache):
     out = tmp_path / "sweep.csv"
     run_cli([*SWEEP, "--out", str(out)], env_with(2, cache))
@@ -90,6 +91,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_two_distributed_processes_write_the_same_file(one_device_file, tmp_path, cache):
     out = tmp_path / "sweep.csv"
     port = free_port()
@@ -136,6 +138,7 @@ KILL_AFTER_FIRST_CHUNK = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_killed_sweep_resumes_to_the_same_file(one_device_file, tmp_path, cache):
     out = tmp_path / "sweep.csv"
     p = subprocess.run(

@@ -116,6 +116,7 @@ BOLLARD = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("row", BOLLARD, ids=[f"{r[0]}V" for r in BOLLARD])
 def test_bollard_steady_states_to_3_significant_digits(row):
     volts, *expected = row
@@ -130,6 +131,7 @@ def test_bollard_steady_states_to_3_significant_digits(row):
     assert abs(float(Uad)) < 1e-9 and abs(float(Omd)) < 1e-6
 
 
+@pytest.mark.slow
 def test_bollard_thrust_per_amp_is_one():
     """At U = 0 the map scales with Omega: T/I is the same at every voltage (1 N/A here)."""
     _, _, T, _, I = thr.bollard(TH, V.rho, jnp.asarray([2.0, 5.0, 9.0, 12.0]))
@@ -149,6 +151,7 @@ def test_duct_flow_dynamics_eq31():
     assert float(Omd) == pytest.approx(-32.34 * Om + 1107.5 * volts - 18900.0 * tau, rel=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("ratio", [1.0, 2.0, 3.5])
 def test_geared_motor_balances_torque_through_the_gear(ratio):
     """An ideal gear of N motor turns per propeller turn: at a steady bollard point the motor

@@ -61,6 +61,7 @@ def test_reader_errors_name_file_line_and_column(tmp_path, mutate, message):
     assert str(p) in str(e.value) and message in str(e.value), str(e.value)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("asym", [False, True])
 def test_steady_state_equals_a_long_simulation(asym):
     """At constant voltage and inflow, RK4 run for 3 s settles where steady_state says."""
@@ -79,6 +80,7 @@ def test_steady_state_equals_a_long_simulation(asym):
         assert z_end[1] == pytest.approx(float(Om[0]), rel=1e-8), (V, U)
 
 
+@pytest.mark.slow
 def test_steady_state_gradient_matches_finite_differences():
     th0 = dataclasses.replace(load_vehicle("auviking").thrusters[0],
                               cl_max_reverse=jnp.asarray(0.35), cd_max_reverse=jnp.asarray(0.6))
@@ -102,6 +104,7 @@ def test_steady_state_gradient_matches_finite_differences():
     assert np.all(np.abs(J[[3, 7], :]) < 1e-9)  # at rest (V = U = 0): 0, not NaN
 
 
+@pytest.mark.slow
 def test_reverse_coefficients_are_a_smooth_blend_and_default_to_model_md():
     th = load_vehicle("auviking").thrusters[0]
     c = thr.coefficients(th, 1000.0)
@@ -127,6 +130,7 @@ def test_esc_duty_dead_band_and_supply_current():
     assert cur[0] == pytest.approx(20.1) and cur[1] == 0.0 and cur[4] == pytest.approx(20.1)
 
 
+@pytest.mark.slow
 def test_fit_recovers_esc_and_asymmetry_from_synthetic_points():
     truth = _truth()
     rng = np.random.default_rng(3)
@@ -157,6 +161,7 @@ def t200():
     return [sd.read_bluerobotics(p) for p in T200]
 
 
+@pytest.mark.slow
 def test_real_t200_held_out_supply_voltage(t200):
     """Fit 10, 16 and 18 V; predict 12 V (inside the others): rms errors of rpm, current and
     thrust each within 3% of the sheet's largest value."""
@@ -167,6 +172,7 @@ def test_real_t200_held_out_supply_voltage(t200):
         assert by[10.0][c] < 0.05 and by[18.0][c] < 0.05, (c, by)
 
 
+@pytest.mark.slow
 def test_thruster_cli_fit_and_predict(tmp_path, t200, capsys):
     from auvjax.cli import main
 
@@ -195,6 +201,7 @@ def test_thruster_cli_fit_and_predict(tmp_path, t200, capsys):
                  "--out", T200[1]]) == 2
 
 
+@pytest.mark.slow
 def test_shipped_t200_file_and_vehicle_simulate_from_esc_commands():
     from auvjax import simulate
     from auvjax.scenarios import get_scenario
