@@ -61,6 +61,7 @@ class StepChoice(NamedTuple):
     tol: tuple  # (position [m], angle [rad]) target
     stable_dt: float | None  # RK4's stability limit over the run (rk4 only) [s]
     tried: tuple  # ((dt, error_pos, error_ang), ...) from the largest down
+    states: np.ndarray | None = None  # the runs at dt, every output: (n_out + 1, S, B)
 
     def describe(self) -> str:
         text = (f"dt = {self.dt:g} s ({self.method}), chosen for an error below "
@@ -138,8 +139,8 @@ def _volts_at(t, ptimes, pvolts):
 
 @partial(jax.jit, static_argnames=("n_out", "method"))
 def _probe(vehicle, x0, ptimes, pvolts, h, k, n_out, method):
-    """Runs (batch-last x0) at step h, k steps per output; returns the pose at each output
-    (n_out + 1, 6, B), whether each run stayed finite, and the largest thruster |eigenvalue|
+    """Runs (batch-last x0) at step h, k steps per output; returns the state at each output
+    (n_out + 1, S, B), whether each run stayed finite, and the largest thruster |eigenvalue|
     met."""
     c = dynamics.coefficients(vehicle)
     one_step = model_step(method)
@@ -157,12 +158,12 @@ def _probe(vehicle, x0, ptimes, pvolts, h, k, n_out, method):
             return jnp.where(good[None], x_new, x), ok & good, lam
 
         carry = jax.lax.fori_loop(0, k, inner, carry)
-        return carry, carry[0][6:12]
+        return carry, carry[0]
 
     batch = x0.shape[1:]
     init = (x0, jnp.ones(batch, bool), jnp.zeros(batch, x0.dtype))
     (_, ok, lam), poses = jax.lax.scan(output, init, jnp.arange(n_out))
-    return jnp.concatenate([x0[None, 6:12], poses]), ok, lam
+    return jnp.concatenate([x0[None], poses]), ok, lam
 
 
 def _padded(profiles):
@@ -215,7 +216,7 @@ def choose_step(vehicle, profiles, duration: float, x0s, interval: float, *,
         if i + 1 == len(steps):
             break
         nxt = run(steps[i + 1])
-        diff = np.abs(prev[0] - nxt[0]) * mask[:, None, :]
+        diff = np.abs(prev[0][:, 6:12] - nxt[0][:, 6:12]) * mask[:, None, :]
         e_pos = float(np.max(diff[:, 0:3])) * 16.0 / 15.0
         e_ang = float(np.max(diff[:, 3:6])) * 16.0 / 15.0
         finite = bool(np.all(prev[1]) and np.all(nxt[1]))
@@ -233,7 +234,8 @@ def choose_step(vehicle, profiles, duration: float, x0s, interval: float, *,
                 + ("" if stable is None else f", RK4 stable below {stable:.3g} s")
                 + (" -> chosen" if ok else ""))
         if ok:
-            return StepChoice(h, method, e_pos, e_ang, tuple(tol), stable, tuple(tried))
+            return StepChoice(h, method, e_pos, e_ang, tuple(tol), stable, tuple(tried),
+                              prev[0])
         prev = nxt
     raise StepError(
         f"no step down to {steps[-1]:g} s meets the accuracy target ({tol[0]:g} m, "

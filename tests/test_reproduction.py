@@ -43,6 +43,7 @@ def test_table_values_are_the_simulated_ones(reproduced):
     assert by["motor current [A]"].reference.value == pytest.approx(d["current3"][-1])
 
 
+@pytest.mark.slow
 def test_calibrated_vehicle_meets_its_fitted_figures(reproduced):
     rows, _, _ = reproduced
     for r in rows:
@@ -57,6 +58,7 @@ def test_calibrated_vehicle_meets_its_fitted_figures(reproduced):
     assert "3 V" in why["turn_top_speed"]
 
 
+@pytest.mark.slow
 def test_drag_evidence_for_the_seed_surge_thrust(reproduced):
     _, _, vehicles = reproduced
     v = vehicles["calibrated"]
@@ -90,6 +92,7 @@ def test_reproduce_command_rejects_bad_input(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_committed_reproduction_is_current(reproduced):
     """docs/reproduction/README.md holds the table this code computes now."""
     rows, _, _ = reproduced

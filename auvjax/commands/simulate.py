@@ -30,6 +30,29 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def probed_run(choice, scenario, profile):
+    """The run ``--dt auto`` accepted (the probe ran it at the chosen step with the same method,
+    every output kept) as a Trajectory; None if it reached the Euler-angle limit (then the
+    checked :func:`auvjax.integrate.simulate` runs it and says when)."""
+    import math
+
+    import jax.numpy as jnp
+    import numpy as np
+
+    from auvjax import state as st
+    from auvjax.integrate import THETA_LIMIT_DEG, Trajectory
+
+    xs = np.asarray(choice.states)[:, :, 0]
+    theta = xs[:, st.ANGLES.start + 1]
+    if not np.all(np.isfinite(xs)) or np.any(np.abs(theta) >= math.radians(THETA_LIMIT_DEG)):
+        return None
+    n_out = round(scenario.duration / scenario.output_dt)
+    if xs.shape[0] != n_out + 1:
+        return None
+    t = jnp.arange(n_out + 1, dtype=jnp.float64) * scenario.output_dt
+    return Trajectory(t, jnp.asarray(xs), profile.at(t))
+
+
 def run(args: argparse.Namespace) -> int:
     import jax.numpy as jnp
 
@@ -58,8 +81,12 @@ def run(args: argparse.Namespace) -> int:
     x0 = scenario.initial_state(vehicle, dtype)
 
     t0 = time.perf_counter()
-    traj = simulate(vehicle, profile, scenario.duration, scenario.dt, scenario.output_dt, x0,
-                    method=scenario.method)
+    traj = None
+    if choice is not None and choice.states is not None and dtype == jnp.float64:
+        traj = probed_run(choice, scenario, profile)  # the accepted probe run: the same run
+    if traj is None:
+        traj = simulate(vehicle, profile, scenario.duration, scenario.dt, scenario.output_dt,
+                        x0, method=scenario.method)
     traj.x.block_until_ready()
     t_sim = time.perf_counter() - t0
     out = postprocess.outputs(vehicle, traj)
