@@ -833,7 +833,7 @@ def worker(path: str, mode: str):
     b.run_section("sharded (worker)", rows)
 
     def sweep_row(b):
-        from auvjax import sweep as sw
+        from auvjax.design import sweep as sw
 
         veh = load_vehicle("auviking")
         sc = auvjax.BUILTIN_SCENARIOS["surge"]
@@ -842,7 +842,7 @@ def worker(path: str, mode: str):
         res = sw.sweep(veh, sc, variants)
         steps = res.steps
         comp = res.wall_s - res.compile_s
-        b.add(f"auvjax.sweep: {V} variants of the 30 s surge, wall incl. compile", res.wall_s,
+        b.add(f"auvjax.design.sweep: {V} variants of the 30 s surge, wall incl. compile", res.wall_s,
               "s", f"compile {res.compile_s:.1f} s; {len(jax.devices())} devices",
               key="sweep_wall")
         b.add("  sweep variant-steps per second (excluding compile)", V * steps / comp, "/s",

@@ -85,7 +85,7 @@ def stability_table():
 
 
 def sweep_rows(work: Path):
-    from auvjax.sweep import read_sweep
+    from auvjax.design.sweep import read_sweep
 
     wall_auto, out = _cli(SWEEP + ["--out", "auto.csv"], work)
     wall_fine, _ = _cli(SWEEP + ["--out", "fine.csv", "--dt", "0.00025", "--yes"], work)

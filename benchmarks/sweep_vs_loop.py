@@ -102,7 +102,7 @@ def main(argv=None) -> int:
     auvjax.configure_xla()
     from auvjax import BUILTIN_SCENARIOS, load_vehicle, set_values, simulate
     from auvjax import metrics as mt
-    from auvjax import sweep as sw
+    from auvjax.design import sweep as sw
 
     vehicle = load_vehicle("auviking")
     sc = BUILTIN_SCENARIOS["surge"].with_times(args.duration)

@@ -4,7 +4,7 @@ The covariance of the estimates from the Gauss-Newton information J^T J (with di
 data do not constrain mapped to infinite variance), the correlation matrix, and the
 identifiability verdict of each value (relative standard error and correlation thresholds):
 used by ``identification.fit`` (logs), ``identification.features`` and
-``auvjax.calibration`` (scalar features of runs), and ``identification.steady`` (bench
+``auvjax.studies.calibration`` (scalar features of runs), and ``identification.steady`` (bench
 sheets).
 """
 

@@ -75,7 +75,7 @@ thruster map, the bollard curves, the seed's three manoeuvres, and the seed's fi
 insight (the motors draw far more than their rated current)."""),
         code(SETUP + """
 from auvjax import kinematics as kin
-from auvjax import reproduction
+from auvjax.studies import reproduction
 from auvjax import state as st
 from auvjax import thruster as thr
 from auvjax.scenarios import Scenario
@@ -479,11 +479,11 @@ over thruster height and CP height (heat maps), the gradient-based design of the
 height, and a small sweep over the propeller size (insights 3 and 4). The calibrated
 vehicle throughout."""),
         code(SETUP + """
-from auvjax import design
+from auvjax.design import gradient as design
 from auvjax import state as st
-from auvjax import sweep
+from auvjax.design import sweep
 from auvjax.scenarios import BUILTIN as SCENARIOS
-from auvjax.sweep_plots import plot_grid_map
+from auvjax.design.plots import plot_grid_map
 
 sweep.use_host_devices()  # one JAX CPU device per core: the sweep shards over them
 """ + MPL + """
@@ -548,7 +548,7 @@ print(f"the seed's CP uncertainty (1 in vs 2 in = 2.54 cm): {abs(slope_cp) * 2.5
         md("""
 ## Design by gradient: where should the thrusters go?
 
-`auvjax.design.optimize` minimises the mean squared pitch plus the squared final rise
+`auvjax.design.gradient.optimize` minimises the mean squared pitch plus the squared final rise
 (deg^2 + cm^2) over the thruster height, by BFGS with the exact gradient (forward mode)
 through the whole run; a batched grid of the same objective is the baseline."""),
         code("""

@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from auvjax import calibration, load_vehicle, outputs, set_values, simulate
+from auvjax import load_vehicle, outputs, set_values, simulate
+from auvjax.studies import calibration
 from auvjax.cli import main
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import builtin_vehicles, expand_paths, get_value, scalar_paths

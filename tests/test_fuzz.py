@@ -718,30 +718,30 @@ def cases(n: int, seed: int) -> list[Case]:
 @pytest.fixture
 def no_compute(monkeypatch):
     """Every command's compute replaced by a failure: every input here must be refused first."""
-    import auvjax.calibration
-    import auvjax.design
+    import auvjax.studies.calibration
+    import auvjax.design.gradient
     import auvjax.integrate
-    import auvjax.reproduction
-    import auvjax.sweep
+    import auvjax.studies.reproduction
+    import auvjax.design.sweep
     import identification
     import identification.synthetic
 
     def fail(*a, **k):
         raise AssertionError("compute started")
 
-    plan = auvjax.sweep._plan
+    plan = auvjax.design.sweep._plan
 
     def sweep_checks_only(vehicle, scenario, variants, *, metrics=None, block=None,
                           theta_limit_deg=89.0, **kwargs):
         plan(vehicle, scenario, variants, metrics, block, theta_limit_deg)  # its own checks
         raise AssertionError("compute started")
 
-    monkeypatch.setattr(auvjax.sweep, "sweep", sweep_checks_only)
+    monkeypatch.setattr(auvjax.design.sweep, "sweep", sweep_checks_only)
     for module, name in [(auvjax.integrate, "simulate"),
-                         (identification, "fit"), (auvjax.design, "optimize"),
+                         (identification, "fit"), (auvjax.design.gradient, "optimize"),
                          (identification.synthetic, "make_free_log"),
                          (identification.synthetic, "make_bench_log"),
-                         (auvjax.calibration, "calibrate"), (auvjax.reproduction, "reproduce")]:
+                         (auvjax.studies.calibration, "calibrate"), (auvjax.studies.reproduction, "reproduce")]:
         monkeypatch.setattr(module, name, fail)
     monkeypatch.setenv("AUVJAX_CACHE_DIR", "")
 

@@ -59,8 +59,8 @@ LAYERS = {
         "auvjax.kinematics", "auvjax.thruster", "auvjax.esc", "auvjax.dynamics", "auvjax.inputs",
         "auvjax.integrate", "auvjax.stepsize", "auvjax.postprocess", "auvjax.io",
         "auvjax.scenarios", "auvjax.bench", "auvjax.hull", "auvjax.metrics", "auvjax.plotting"),
-    1: ("identification", "auvjax.sweep", "auvjax.design", "auvjax.sweep_plots"),
-    2: ("auvjax.calibration", "auvjax.reproduction", "auvjax.reproduction_plots"),
+    1: ("identification", "auvjax.design"),
+    2: ("auvjax.studies",),
     3: ("auvjax.commands", "auvjax.cli"),
 }
 

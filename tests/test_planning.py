@@ -1,4 +1,4 @@
-"""Predicted information (identification.planning, ``auvjax plan``) against what a fit reports.
+"""Predicted information (auvjax.design.planning, ``auvjax plan``) against what a fit reports.
 
 The logs are made by the plain-numpy model under solve_ivp (benchmarks/study_cases.py), with
 noise and a dropout per channel; the fit is the default one. The prediction is made before
@@ -21,7 +21,7 @@ import study_cases as sc  # noqa: E402
 from auvjax.cli import main  # noqa: E402
 from auvjax.scenarios import Scenario  # noqa: E402
 from identification import fit, read_log  # noqa: E402
-from identification.planning import predict  # noqa: E402
+from auvjax.design.planning import predict  # noqa: E402
 from identification.sensors import load_sensors  # noqa: E402
 
 FREE = "drag.cd[0],drag.cd[2],drag.rotational[2],thrusters.port.gamma,thrusters.vertical.dbeta"

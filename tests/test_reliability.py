@@ -18,7 +18,7 @@ import pytest
 
 import identification
 from auvjax import BUILTIN_SCENARIOS, set_values
-from auvjax import sweep as sw
+from auvjax.design import sweep as sw
 from auvjax.cli import main
 from auvjax.errors import UserError
 from auvjax.io import OutputError, atomic_write_text
@@ -44,10 +44,10 @@ def digest(path) -> str:
 @pytest.fixture
 def no_compute(monkeypatch):
     """Every command's compute replaced by a failure: a refusal must come first."""
-    import auvjax.calibration
-    import auvjax.design
+    import auvjax.studies.calibration
+    import auvjax.design.gradient
     import auvjax.integrate
-    import auvjax.reproduction
+    import auvjax.studies.reproduction
     import identification.synthetic
 
     def fail(*a, **k):
@@ -56,11 +56,11 @@ def no_compute(monkeypatch):
     monkeypatch.setattr(auvjax.integrate, "simulate", fail)
     monkeypatch.setattr(sw, "sweep", fail)
     monkeypatch.setattr(identification, "fit", fail)
-    monkeypatch.setattr(auvjax.design, "optimize", fail)
+    monkeypatch.setattr(auvjax.design.gradient, "optimize", fail)
     monkeypatch.setattr(identification.synthetic, "make_free_log", fail)
     monkeypatch.setattr(identification.synthetic, "make_bench_log", fail)
-    monkeypatch.setattr(auvjax.calibration, "calibrate", fail)
-    monkeypatch.setattr(auvjax.reproduction, "reproduce", fail)
+    monkeypatch.setattr(auvjax.studies.calibration, "calibrate", fail)
+    monkeypatch.setattr(auvjax.studies.reproduction, "reproduce", fail)
     monkeypatch.setenv("AUVJAX_CACHE_DIR", "")
 
 
@@ -530,7 +530,7 @@ def test_optimize_failed_start_exits_1(capsys, monkeypatch):
     run of the starting design failed (status code 1)."""
     import jax.numpy as jnp
 
-    import auvjax.design as ds
+    from auvjax.design import gradient as ds
 
     class Compiled:
         def __call__(self, p, *args):

@@ -5,7 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from auvjax import BUILTIN_SCENARIOS, load_vehicle, outputs, reproduction, set_values, simulate
+from auvjax import BUILTIN_SCENARIOS, load_vehicle, outputs, set_values, simulate
+from auvjax.studies import reproduction
 from auvjax.cli import main
 
 
@@ -19,7 +20,7 @@ def test_every_seed_figure_has_a_row(reproduced):
     rows, runs, vehicles = reproduced
     assert {r.figure.case for r in rows} == {"dive", "surge", "surge_2in", "turn"}
     targets = {r.figure.target for r in rows if r.figure.target}
-    from auvjax.calibration import TARGETS
+    from auvjax.studies.calibration import TARGETS
 
     assert targets == {s.target.name for s in TARGETS}
     for r in rows:

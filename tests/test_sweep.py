@@ -15,7 +15,7 @@ import pytest
 
 from auvjax import BUILTIN_SCENARIOS, SimulationError, outputs, set_values, simulate
 from auvjax import metrics as mt
-from auvjax import sweep as sw
+from auvjax.design import sweep as sw
 from auvjax.cli import main
 from auvjax.scenarios import Scenario
 

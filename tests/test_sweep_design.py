@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from auvjax import design as ds
+from auvjax.design import gradient as ds
 from auvjax import load_vehicle, outputs, set_values, simulate
 from auvjax.cli import main
 from auvjax.scenarios import Scenario

@@ -125,7 +125,7 @@ KILL_AFTER_FIRST_CHUNK = textwrap.dedent(
     import jax
     jax.config.update("jax_enable_x64", True)
     from auvjax import BUILTIN_SCENARIOS, load_vehicle
-    from auvjax import sweep as sw
+    from auvjax.design import sweep as sw
     vehicle = load_vehicle("auviking")
     variants = sw.parse_vary(vehicle, sys.argv[2:])
     scenario = BUILTIN_SCENARIOS["surge"].with_times(2.0)

@@ -1,7 +1,7 @@
 """``auvjax calibrate [VEHICLE] --out auviking-calibrated.toml --report calibration.md``
 
 Fits AUViking's estimated coefficients (model.md) to the seed report's figures within
-physically plausible bounds (``auvjax/calibration.py`` holds the targets, the bounds and
+physically plausible bounds (``auvjax/studies/calibration.py`` holds the targets, the bounds and
 their justification), and writes the calibrated vehicle file and a report (markdown, with a
 JSON twin beside it).
 """
@@ -19,7 +19,7 @@ HELP = "calibrate the estimated coefficients to the seed report's figures"
 
 
 def register(sub) -> None:
-    p = sub.add_parser("calibrate", help=HELP, description=HELP + " (auvjax/calibration.py).")
+    p = sub.add_parser("calibrate", help=HELP, description=HELP + " (auvjax/studies/calibration.py).")
     common.add_vehicle_argument(p, optional=True)
     p.add_argument("--out", help="calibrated vehicle TOML to write "
                    "(the shipped one: auvjax/data/auviking-calibrated.toml)")
@@ -39,7 +39,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvjax import calibration
+    from auvjax.studies import calibration
     from auvjax.errors import UserError
     from auvjax.io import atomic_write_text
     from auvjax.vehicle import load_vehicle, save_vehicle

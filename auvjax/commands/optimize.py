@@ -1,6 +1,6 @@
 """``auvjax optimize [VEHICLE] --scenario surge --design FIELD=LOWER:UPPER ... --objective pitch=1``
 
-Design by gradient (``auvjax.design``): BFGS over the design variables within their bounds,
+Design by gradient (``auvjax.design.gradient``): BFGS over the design variables within their bounds,
 the gradient of the objective taken through the whole simulated manoeuvre. ``--grid N`` also
 evaluates the objective on an N-point-per-variable grid (one batched sweep; ``--grid 21,11``
 gives each variable its count) and reports its
@@ -19,7 +19,7 @@ HELP = "choose vehicle fields within bounds that minimise an objective of a mano
 
 
 def register(sub) -> None:
-    from auvjax.design import TERMS
+    from auvjax.design.gradient import TERMS
 
     terms = "; ".join(f"{k} [{u}]: {d}" for k, (u, d) in TERMS.items())
     p = sub.add_parser("optimize", help=HELP, description=HELP + ".")
@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
 
     import jax.numpy as jnp
 
-    from auvjax import design as ds
+    from auvjax.design import gradient as ds
 
     t_start = time.perf_counter()
     vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set).astype(jnp.float64)
@@ -176,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
         )
         save_vehicle(res.vehicle, args.out, comments=comments, header=header)
     if args.plot:
-        from auvjax.sweep_plots import plot_design
+        from auvjax.design.plots import plot_design
 
         plot_design(
             res,

@@ -7,7 +7,7 @@ shipped name or a suite TOML), simulated with the vehicle file's values; printed
 (``--report``): per free value the predicted standard error, relative standard error,
 identifiability and why not, the correlations beyond the threshold, and the design criteria
 (D: log det of the information, A: trace of the covariance, the largest relative standard
-error). :mod:`identification.planning` says how. The optimisation of the inputs themselves
+error). :mod:`auvjax.design.planning` says how. The optimisation of the inputs themselves
 (``--runs``, ``--tank``) is not built yet (issue 13).
 """
 
@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from auvjax.errors import UserError
     from auvjax.io import atomic_write_text
     from identification.parameters import ParameterSpace
-    from identification.planning import predict
+    from auvjax.design.planning import predict
     from identification.sensors import load_sensors
 
     t0 = time.perf_counter()

@@ -3,7 +3,7 @@
 Runs the seed report's manoeuvres (dive; surge with the fore CP 1 in and 2 in above the CG;
 turn) on the reference and the calibrated vehicle, and writes the table of the seed's
 figures beside both models' (``README.md``), one 16-panel figure per run and focused figures
-in the spirit of the seed's Figs. 19-27 (``auvjax/reproduction.py``).
+in the spirit of the seed's Figs. 19-27 (``auvjax/studies/reproduction.py``).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvjax import reproduction, reproduction_plots
+    from auvjax.studies import reproduction, reproduction_plots
     from auvjax.errors import UserError
     from auvjax.io import atomic_write_text
     from auvjax.plotting import plot_run

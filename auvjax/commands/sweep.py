@@ -3,7 +3,7 @@
 Runs every variant of a grid (``--vary``, repeatable: the cartesian product, both ends of each
 range included) or of a table (``--variants table.csv``, one variant per row, columns = field
 paths) as batched, sharded chunks, and writes one row of metrics per variant
-(``auvjax.sweep``). ``--resume`` keeps the rows already in ``--out`` and runs the rest.
+(``auvjax.design.sweep``). ``--resume`` keeps the rows already in ``--out`` and runs the rest.
 """
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ def register(sub) -> None:
 
 def setup_jax(args) -> None:
     """Devices and processes, before any JAX computation (shared with ``auvjax optimize``)."""
-    from auvjax.sweep import SweepError, use_host_devices
+    from auvjax.design.sweep import SweepError, use_host_devices
 
     if args.devices is not None and args.devices < 1:
         raise SweepError(f"--devices must be >= 1, got {args.devices}")
@@ -115,7 +115,7 @@ def setup_jax(args) -> None:
 
 def load_function(text: str, where: str):
     """``MODULE:FUNCTION`` or ``path/to/file.py:FUNCTION`` -> the function."""
-    from auvjax.sweep import SweepError
+    from auvjax.design.sweep import SweepError
 
     mod_name, sep, fn_name = text.rpartition(":")
     if not sep or not mod_name or not fn_name:
@@ -143,7 +143,7 @@ def load_function(text: str, where: str):
 
 
 def user_metrics(items) -> dict:
-    from auvjax.sweep import SweepError
+    from auvjax.design.sweep import SweepError
 
     out = {}
     for item in items:
@@ -163,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
     import jax.numpy as jnp
     import numpy as np
 
-    from auvjax import sweep as sw
+    from auvjax.design import sweep as sw
 
     t_start = time.perf_counter()
     if bool(args.vary) == bool(args.variants):
@@ -195,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
         what = f"--variants {args.variants}"
         check_sweep_size(args, scenario, vehicle, len(variants), len(variants.columns), what)
     if args.plot:
-        from auvjax.sweep_plots import check_plottable
+        from auvjax.design.plots import check_plottable
 
         check_plottable(variants, "--plot")
     metrics = user_metrics(args.metric)
@@ -221,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
     )
     main_process = jax.process_index() == 0
     if args.plot and main_process:
-        from auvjax.sweep_plots import plot_sweep
+        from auvjax.design.plots import plot_sweep
 
         title = (
             f"{vehicle.name}: {scenario.name} ({scenario.duration:g} s, dt {scenario.dt:g} s), "
@@ -250,7 +250,7 @@ def representatives(vehicle, variants, most: int = 8):
     (batch-last vehicle, count): ``--dt auto`` chooses the step on them."""
     import numpy as np
 
-    from auvjax import sweep as sw
+    from auvjax.design import sweep as sw
 
     vals = variants.values
     rows = [0]

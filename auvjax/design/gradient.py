@@ -17,7 +17,7 @@ custom VJP supplies the exact derivative of the whole RK4 rollout, computed in f
   its value at the start (the reported values are not).
 
 Objectives are ``fn(traj, vehicle) -> scalar`` for one run, as the user metrics of a sweep;
-:func:`grid_search` evaluates the same function on a grid with :func:`auvjax.sweep.sweep`,
+:func:`grid_search` evaluates the same function on a grid with :func:`auvjax.design.sweep.sweep`,
 the baseline the optimiser is compared with.
 """
 
@@ -42,7 +42,7 @@ from auvjax.inputs import VoltageProfile
 from auvjax.integrate import OK, THETA_LIMIT_DEG, Trajectory, rollout, time_grid
 from auvjax.metrics import motor_currents
 from auvjax.scenarios import Scenario
-from auvjax.sweep import (
+from auvjax.design.sweep import (
     SweepError,
     field_targets,
     normalise_directions,
@@ -574,7 +574,7 @@ def grid_search(
     The best grid point is evaluated again by the optimiser's own single-run objective, so
     the two results compare like with like.
     """
-    from auvjax import sweep as sw
+    from auvjax.design import sweep as sw
 
     variables = tuple(variables)
     counts = [n_per_axis] * len(variables) if isinstance(n_per_axis, int) else list(n_per_axis)

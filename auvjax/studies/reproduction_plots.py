@@ -1,7 +1,7 @@
 """Focused figures of the reproduction, in the spirit of the seed's Figs. 19-27.
 
 Each overlays the reference vehicle (dashed) and the calibrated one (solid), from the
-outputs :func:`auvjax.reproduction.run_cases` returns ({case: outputs}); each function writes
+outputs :func:`auvjax.studies.reproduction.run_cases` returns ({case: outputs}); each function writes
 one PNG atomically and returns its caption.
 """
 

@@ -15,7 +15,7 @@ import os
 import numpy as np
 
 from auvjax.metrics import METRICS
-from auvjax.sweep import SweepError, SweepResult, Variants
+from auvjax.design.sweep import SweepError, SweepResult, Variants
 
 __all__ = ["check_plottable", "varied_columns", "plot_sweep", "plot_grid_map", "plot_design"]
 
@@ -152,8 +152,8 @@ def plot_design(result, grid, path: str | os.PathLike, title: str = "") -> None:
     (log scale) with the search path on it. Without a grid: each variable per evaluation.
 
     Args:
-        result: :class:`auvjax.design.DesignResult`; grid: its
-            :class:`auvjax.design.GridResult` or None.
+        result: :class:`auvjax.design.gradient.DesignResult`; grid: its
+            :class:`auvjax.design.gradient.GridResult` or None.
     """
     from matplotlib.colors import LogNorm
 

@@ -235,7 +235,7 @@ LINKS = {"thrusters.starboard.position[1]": ("thrusters.port.position[1]", -1.0)
 HEADER = """\
 AUViking calibrated to the seed report's figures (model.md "What the seed reports").
 Written by: auvjax calibrate --out auvjax/data/auviking-calibrated.toml
-  (auvjax/calibration.py: targets, bounds and their justification; the fit's report is
+  (auvjax/studies/calibration.py: targets, bounds and their justification; the fit's report is
   docs/reproduction/calibration.md, the comparison docs/reproduction/README.md).
 Start: the reference vehicle auviking (model.md's numbers). Fitted, within stated bounds, by
 Levenberg-Marquardt through the dive, surge (CP 1 in and 2 in) and turn runs: each fitted
@@ -540,7 +540,7 @@ def _g(x: float, digits: int = 3) -> str:
 def report_markdown(rep: dict) -> str:
     """:func:`report` as a markdown page (``docs/reproduction/calibration.md``)."""
     L = ["# Calibration of AUViking to the seed report's figures", ""]
-    L += [f"Written by `{rep['command']}` ({'auvjax/calibration.py'}: the targets, the bounds "
+    L += [f"Written by `{rep['command']}` ({'auvjax/studies/calibration.py'}: the targets, the bounds "
           "and their justification). Targets: the seed's reported figures, "
           f"{rep['source']}; each taken as known to 10% (its tolerance, the weight of its "
           "residual and one standard deviation in the standard errors). Fit: "

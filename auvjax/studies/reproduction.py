@@ -3,7 +3,7 @@
 The seed reports three simulated manoeuvres (model.md, "What the seed reports"): a dive, a
 surge with the fore-plane centre of pressure (CP) 1 in and 2 in above the CG, and a turn.
 :func:`reproduce` runs all four on the reference vehicle (``auviking``, model.md's numbers)
-and on the calibrated one (``auviking-calibrated``, :mod:`auvjax.calibration`), and
+and on the calibrated one (``auviking-calibrated``, :mod:`auvjax.studies.calibration`), and
 :func:`figures` lists every figure the seed gives beside both models' values, whether each is
 within 10% and, where not, why, with the evidence computed from the vehicles (drag, motor
 and thruster formulas of model.md). The seed's column is quoted from model.md (with the
@@ -11,7 +11,7 @@ seed's words); every model value is computed here.
 
 The command is ``auvjax reproduce --out docs/reproduction/``: the table (``README.md``), one
 16-panel figure per run (:func:`auvjax.plotting.plot_run`) and focused figures in the spirit
-of the seed's Figs. 19-27 (:mod:`auvjax.reproduction_plots`).
+of the seed's Figs. 19-27 (:mod:`auvjax.studies.reproduction_plots`).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax import thruster as thr
-from auvjax.calibration import CP_1IN, CP_2IN, SOURCE, TARGETS, motor_figures
+from auvjax.studies.calibration import CP_1IN, CP_2IN, SOURCE, TARGETS, motor_figures
 from auvjax.integrate import simulate
 from auvjax.postprocess import outputs, summary
 from auvjax.scenarios import BUILTIN as SCENARIOS
@@ -436,7 +436,7 @@ def readme_markdown(rows: list[Row], vehicles: dict, figures_written: list[tuple
     n_ref = sum(r.reference.ok for r in rows)
     n_cal = sum(r.calibrated.ok for r in rows)
     L = ["# The seed report's manoeuvres, reproduced", "",
-         f"Written by `{command}` (`auvjax/reproduction.py`). Each of the seed's reported "
+         f"Written by `{command}` (`auvjax/studies/reproduction.py`). Each of the seed's reported "
          f"figures ({SOURCE}) beside the model's value for the reference vehicle "
          f"(`auviking`: model.md's numbers) and for the calibrated one (`auviking-calibrated`: "
          "the estimates fitted to these figures, [calibration.md](calibration.md)). All runs "
@@ -448,7 +448,7 @@ def readme_markdown(rows: list[Row], vehicles: dict, figures_written: list[tuple
     L.append(table_markdown(rows))
     L += ["What the calibration changed (values and standard errors: the calibrated file's "
           "comments and [calibration.md](calibration.md)):", ""]
-    from auvjax.calibration import UNKNOWNS, unknown_value
+    from auvjax.studies.calibration import UNKNOWNS, unknown_value
 
     L += ["| unknown | reference | calibrated |", "| --- | --- | --- |"]
     for u in UNKNOWNS:
