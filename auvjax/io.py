@@ -12,6 +12,7 @@ import contextlib
 import io
 import math
 import os
+import re
 import stat
 import tempfile
 from collections.abc import Mapping, Sequence
@@ -29,7 +30,34 @@ __all__ = [
     "write_log",
     "format_log",
     "output_mode",
+    "header_entry",
+    "read_header",
 ]
+
+# A metadata line of a log or sweep CSV (formats.md): "# key: value".
+_HEADER_LINE = re.compile(r"#\s*([A-Za-z_][\w.\-]*)\s*:\s*(.*)")
+
+
+def header_entry(line: str) -> tuple[str, str] | None:
+    """(key, value) of a ``# key: value`` line (surrounding blanks dropped), else None: a
+    comment line that is not metadata, or not a comment at all."""
+    m = _HEADER_LINE.fullmatch(line.strip())
+    return (m.group(1), m.group(2).strip()) if m else None
+
+
+def read_header(lines: Sequence[str]) -> tuple[dict[str, str], int]:
+    """The metadata of the leading ``#`` lines of a CSV, and how many lines they take.
+
+    The one parser of the header that :func:`format_log` and the sweep writer put before the
+    column names; a ``#`` line that is not ``key: value`` is a comment and is skipped."""
+    meta: dict[str, str] = {}
+    n = 0
+    while n < len(lines) and lines[n].lstrip().startswith("#"):
+        entry = header_entry(lines[n])
+        if entry is not None:
+            meta[entry[0]] = entry[1]
+        n += 1
+    return meta, n
 
 
 class OutputError(UserError):

@@ -32,6 +32,7 @@ import numpy as np
 from auvjax.bench import BenchInputs
 from auvjax.errors import UserError
 from auvjax.inputs import VoltageProfile
+from auvjax.io import header_entry
 from auvjax.vehicle import Vehicle
 
 __all__ = [
@@ -235,9 +236,9 @@ def read_log(path: str | os.PathLike, vehicle: Vehicle | int) -> Log:
         if not line:
             continue
         if line.startswith("#"):
-            m = re.fullmatch(r"#\s*([A-Za-z_][\w.\-]*)\s*:\s*(.*)", line)
-            if m and header is None:
-                key, value = m.group(1), m.group(2).strip()
+            entry = header_entry(line)
+            if entry is not None and header is None:
+                key, value = entry
                 if key in metadata and key == "mode" and metadata[key] != value:
                     raise LogError(
                         path, lineno, None, f"mode given twice ({metadata[key]!r}, {value!r})"

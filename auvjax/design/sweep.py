@@ -81,7 +81,7 @@ from auvjax.integrate import (
     stage_voltages,
     time_grid,
 )
-from auvjax.io import atomic_write_text
+from auvjax.io import atomic_write_text, read_header
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import (
     Vehicle,
@@ -625,12 +625,7 @@ def _read_file(plan: _Plan, path: Path) -> dict[int, np.ndarray]:
     except OSError as exc:
         raise SweepError(f"{path}: cannot read sweep file for --resume: {exc.strerror}") from None
     lines = text.split("\n")[:-1]  # the last piece is "" or an append cut short
-    meta: dict[str, str] = {}
-    n = 0
-    while n < len(lines) and lines[n].startswith("#"):
-        key, _, value = lines[n][1:].partition(":")
-        meta[key.strip()] = value.strip()
-        n += 1
+    meta, n = read_header(lines)
     for key, want in plan.meta.items():
         if key in ("sweep", "block"):  # rows do not depend on the block (complete ones are kept)
             continue
@@ -1106,13 +1101,8 @@ def read_sweep(path: str | os.PathLike) -> tuple[dict[str, str], list[str], list
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise SweepError(f"{path}: cannot read sweep file: {exc.strerror}") from None
-    meta: dict[str, str] = {}
     lines = text.splitlines()
-    n = 0
-    while n < len(lines) and lines[n].startswith("#"):
-        key, _, value = lines[n][1:].partition(":")
-        meta[key.strip()] = value.strip()
-        n += 1
+    meta, n = read_header(lines)
     if n >= len(lines):
         raise SweepError(f"{path}: no header line")
     rows = list(csv.reader(lines[n:]))
