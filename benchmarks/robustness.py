@@ -50,7 +50,7 @@ def crb(case_dir: Path, case: sc.Case, info: dict):
     """{name: (truth, crb std error, identifiable, reason)} at the truth of a case."""
     from auvjax import state as st
     from auvjax.vehicle import load_vehicle
-    from identification import Problem, Settings, read_log
+    from identification import FitProblem, Settings, read_log
     from identification.objective import expand_state_names
     from identification.parameters import ParameterSpace
     from identification.statistics import correlation, covariance
@@ -59,7 +59,7 @@ def crb(case_dir: Path, case: sc.Case, info: dict):
     logs = [read_log(case_dir / lg["path"], truth) for lg in info["logs"]]
     space = ParameterSpace(truth, sc.FREE)
     settings = Settings()
-    prob = Problem(truth, logs, space, settings)
+    prob = FitProblem(truth, logs, space, settings)
     z = prob.z0()
     n = truth.n_thrusters
     names = st.names(n)

@@ -53,7 +53,7 @@ from identification.fit import (
     truth_comparison,
 )
 from identification.logs import Log, LogError, read_log
-from identification.objective import FitSetupError, Problem, Settings
+from identification.objective import FitSetupError, FitProblem, Settings
 from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import FreeParameter, ParameterSpace
 
@@ -69,7 +69,7 @@ __all__ = [
     "Log",
     "LogError",
     "read_log",
-    "Problem",
+    "FitProblem",
     "Settings",
     "FitSetupError",
     "OptimizeResult",

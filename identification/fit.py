@@ -28,7 +28,7 @@ import numpy as np
 
 from auvjax.vehicle import Vehicle, get_value
 from identification.logs import Log
-from identification.objective import FitSetupError, Problem, Settings
+from identification.objective import FitSetupError, FitProblem, Settings
 from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import ParameterSpace
 from identification.statistics import ParameterEstimate, correlation, covariance, judge
@@ -78,7 +78,7 @@ class FitResult:
     vehicle: Vehicle
     start_vehicle: Vehicle
     space: ParameterSpace
-    problem: Problem
+    problem: FitProblem
     z: np.ndarray
     estimates: list
     states: list
@@ -223,7 +223,7 @@ class _Evaluator:
     optional Gaussian prior on the parameters (theta - centre) / sd, used only while a
     continuation's short horizons leave some parameters unconstrained."""
 
-    def __init__(self, problem: Problem, weights, prior=None):
+    def __init__(self, problem: FitProblem, weights, prior=None):
         self.problem, self.weights, self.prior = problem, weights, prior
         self.key, self.out = None, None
 
@@ -361,7 +361,7 @@ def _multistart(problem, sigma, best, say, *, n_starts, seed, horizon, spread, f
     return best
 
 
-def channel_checks(problem: Problem, aux, sigma: Mapping[str, float],
+def channel_checks(problem: FitProblem, aux, sigma: Mapping[str, float],
                    noise_n: Mapping[str, int]) -> list:
     """One :class:`ChannelCheck` per log and channel, at an evaluation's ``aux``.
 
@@ -427,7 +427,7 @@ def fit(
     continuation: bool = True,
     global_starts: int = 24,
     seed: int = 0,
-    reuse: Problem | None = None,
+    reuse: FitProblem | None = None,
     progress: Callable | None = print,
 ) -> FitResult:
     """Fit free vehicle parameters to logs.
@@ -483,7 +483,7 @@ def fit(
     notes = list(space.notes)
     for log in logs:
         notes += [f"{log.name}: {n}" for n in log.notes]
-    problem = Problem(vehicle, list(logs), space, settings, compile_from=reuse)
+    problem = FitProblem(vehicle, list(logs), space, settings, compile_from=reuse)
     t_compile = time.perf_counter()
     problem.initialise_segments()  # (compiles the linearisation, when it has work to do)
     channels = problem.channel_names
@@ -722,7 +722,7 @@ def _channel_scale(logs, c) -> float:
     return float(np.std(vals)) + float(np.mean(np.abs(vals))) + 1e-12
 
 
-def _state_initial(problem: Problem, i: int) -> float:
+def _state_initial(problem: FitProblem, i: int) -> float:
     gi, s, f = problem.state_entries[i]
     g = problem.groups[gi]
     return float(g.x0_base[s, g.free_el[f]])
@@ -734,7 +734,7 @@ def _concrete(vehicle: Vehicle) -> Vehicle:
     return jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)), vehicle)
 
 
-def _raw_residuals(problem: Problem, aux) -> dict:
+def _raw_residuals(problem: FitProblem, aux) -> dict:
     """Unweighted residuals yhat - y per channel (pooled over logs), from an evaluation's aux."""
     out: dict = {}
     for g, (yhat, _, _) in zip(problem.groups, aux, strict=True):
@@ -745,7 +745,7 @@ def _raw_residuals(problem: Problem, aux) -> dict:
     return {c: np.concatenate(v) for c, v in out.items()}
 
 
-def _predictions(problem: Problem, aux) -> dict:
+def _predictions(problem: FitProblem, aux) -> dict:
     """Per log and channel: samples (t, y, yhat) and the simulated channel on kept steps."""
     dt = problem.settings.dt
     out: dict = {}

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from auvjax.bench import BenchInputs
+from auvjax.stand import BenchInputs
 from auvjax.errors import UserError
 from auvjax.inputs import VoltageProfile
 from auvjax.io import header_entry

@@ -11,7 +11,7 @@ angles straight from the state; body velocities v_B = R^T v_I and rates omega_B 
 (seed eqs. 4-6); Omega and Ua from the thruster states; thrust from the four-quadrant map and
 current I = (V - Kb Omega) / Ra (model.md) -- in free mode through the full vehicle
 (:func:`auvjax.integrate.rollout`), in bench mode through the held-vehicle thruster model
-(:func:`auvjax.bench.bench_rollout`), both fixed-step RK4 in float64.
+(:func:`auvjax.stand.bench_rollout`), both fixed-step RK4 in float64.
 
 Time grid. Each log is simulated from its first row's time t0 on steps of ``dt``. When every
 sample time of a group of logs lies on that grid (within 1e-6 dt), the simulator keeps every
@@ -45,7 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from auvjax import bench, integrate
+from auvjax import integrate, stand
 from auvjax import kinematics as kin
 from auvjax import state as st
 from auvjax import thruster as thr
@@ -56,7 +56,7 @@ from identification.parameters import ParameterSpace
 
 __all__ = [
     "Settings",
-    "Problem",
+    "FitProblem",
     "FitSetupError",
     "Group",
     "STATE_SCALES",
@@ -280,7 +280,7 @@ class BenchModel:
 
     def rollout(self, vehicle, x0, u_full, u_half, dt, k, checkpoint, stage_loop=True,
                 method="rk4"):  # the bench model is integrated by RK4 whatever method says
-        return bench.bench_rollout(vehicle, self.thrusters, x0, u_full, u_half, dt, k,
+        return stand.bench_rollout(vehicle, self.thrusters, x0, u_full, u_half, dt, k,
                                    checkpoint=checkpoint, stage_loop=stage_loop)
 
     def channels(self, vehicle: Vehicle, xs, u, names) -> jax.Array:
@@ -626,7 +626,7 @@ def _stage(profile, dt: float, L: int, t0: float):
 # The problem and its compiled functions.
 
 
-class Problem:
+class FitProblem:
     """Weighted least squares over several logs; built once, compiled functions reused.
 
     Args:
@@ -645,7 +645,7 @@ class Problem:
     """
 
     def __init__(self, vehicle: Vehicle, logs: list[Log], space: ParameterSpace, settings: Settings,
-                 compile_from: Problem | None = None):
+                 compile_from: FitProblem | None = None):
         if settings.interpolation not in ("cubic", "linear"):
             raise FitSetupError(
                 f"interpolation {settings.interpolation!r}: expected 'cubic' or 'linear'"

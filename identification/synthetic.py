@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax import postprocess
-from auvjax.bench import BenchInputs, bench_outputs, simulate_bench
+from auvjax.stand import BenchInputs, bench_outputs, simulate_bench
 from auvjax.inputs import VoltageProfile
 from auvjax.integrate import simulate
 from auvjax.scenarios import Scenario

@@ -21,7 +21,7 @@ from auvjax.io import write_log
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import get_value
 from identification import Settings, fit, read_log, synthetic, truth_comparison
-from identification.objective import Problem
+from identification.objective import FitProblem
 from identification.parameters import ParameterSpace
 
 DT_FREE = 5e-3
@@ -164,7 +164,7 @@ def shooting_problem(tmp_path_factory, shoot_truth, auviking):
         logs.append(read_log(folder / f"b{i}.csv", auviking))
     space = ParameterSpace(auviking, SHOOT_FREE)
     settings = Settings(dt=DT_BENCH, segment=0.25, free_initial=("thrusters",))
-    prob = Problem(auviking, logs, space, settings)
+    prob = FitProblem(auviking, logs, space, settings)
     prob.initialise_segments()
     return prob, logs, space, settings
 
@@ -313,7 +313,7 @@ def test_samples_between_steps_are_interpolated_to_fourth_order(tmp_path, bench_
     theta = space.theta_of({p: TRUE_VALUES[p] for p in space.names})
     worst = {}
     for interp in ("cubic", "linear"):
-        prob = Problem(auviking, [log], space, Settings(dt=2e-3, interpolation=interp, piece=1.0))
+        prob = FitProblem(auviking, [log], space, Settings(dt=2e-3, interpolation=interp, piece=1.0))
         g = prob.groups[0]
         assert g.k == 1 and np.sum(g.row_w[g.row_valid] != 0, axis=1).max() == (
             4 if interp == "cubic" else 2)

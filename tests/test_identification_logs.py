@@ -10,7 +10,7 @@ import pytest
 
 from auvjax import postprocess
 from auvjax import thruster as thr
-from auvjax.bench import BenchInputs, bench_outputs, simulate_bench
+from auvjax.stand import BenchInputs, bench_outputs, simulate_bench
 from auvjax.io import write_log
 from auvjax.vehicle import VehicleError, get_value
 from identification import synthetic

@@ -58,7 +58,7 @@ LAYERS = {
     0: ("auvjax", "auvjax.errors", "auvjax.xla", "auvjax.state", "auvjax.vehicle",
         "auvjax.kinematics", "auvjax.thruster", "auvjax.esc", "auvjax.dynamics", "auvjax.inputs",
         "auvjax.integrate", "auvjax.stepsize", "auvjax.postprocess", "auvjax.io",
-        "auvjax.scenarios", "auvjax.bench", "auvjax.hull", "auvjax.metrics", "auvjax.plotting"),
+        "auvjax.scenarios", "auvjax.stand", "auvjax.hull", "auvjax.metrics", "auvjax.plotting"),
     1: ("identification", "auvjax.design"),
     2: ("auvjax.studies",),
     3: ("auvjax.commands", "auvjax.cli"),

@@ -177,7 +177,7 @@ def test_gradient_through_rollout_matches_finite_differences(auviking):
 def test_stage_loop_equals_unrolled_rk4(auviking):
     """rk4_rollout with RK4's stages as a loop is the same method as the unrolled step, for the
     vehicle model and the bench model, failures included."""
-    from auvjax.bench import BenchInputs, bench_rollout, bench_stage_inputs
+    from auvjax.stand import BenchInputs, bench_rollout, bench_stage_inputs
 
     prof = VoltageProfile.piecewise_linear(
         {0: [(0, 8), (0.5, 8), (0.6, 4)], 1: [(0, 4), (0.5, 4), (0.6, 8)], 2: [(0, 0), (0.3, 6)]},

@@ -13,7 +13,7 @@ import pytest
 
 from auvjax import esc
 from auvjax import thruster as thr
-from auvjax.bench import BenchInputs, simulate_bench
+from auvjax.stand import BenchInputs, simulate_bench
 from auvjax.vehicle import dump_thrusters, load_thrusters, load_vehicle, set_values
 from identification import steady as sd
 

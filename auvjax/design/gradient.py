@@ -62,7 +62,7 @@ __all__ = [
     "parse_design",
     "parse_objective",
     "design_vehicle",
-    "Problem",
+    "DesignProblem",
     "optimize",
     "grid_search",
 ]
@@ -272,7 +272,7 @@ def design_vehicle(vehicle: Vehicle, variables: Sequence[DesignVariable], values
     return normalise_directions(set_values(vehicle, assign), list(assign))
 
 
-class Problem(NamedTuple):
+class DesignProblem(NamedTuple):
     """A design problem ready to evaluate: J(values) for one run, jit-compiled."""
 
     vehicle: Vehicle
@@ -302,7 +302,7 @@ class Problem(NamedTuple):
         return dict(paths=names, k=self.k, fn=self.fn, theta_limit=self.theta_limit)
 
 
-def _problem(vehicle, scenario, variables, fn, theta_limit_deg) -> Problem:
+def _problem(vehicle, scenario, variables, fn, theta_limit_deg) -> DesignProblem:
     if not isinstance(scenario, Scenario):
         raise DesignError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     scenario.check(vehicle)
@@ -314,7 +314,7 @@ def _problem(vehicle, scenario, variables, fn, theta_limit_deg) -> Problem:
     v_full, v_half = stage_voltages_jit(prof, dt, k * n_out)
     x0 = scenario.initial_state(vehicle, dtype)
     t_out = jnp.arange(n_out + 1, dtype=dtype) * (k * scenario.dt)
-    prob = Problem(
+    prob = DesignProblem(
         vehicle,
         scenario,
         tuple(variables),

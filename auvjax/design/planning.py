@@ -31,7 +31,7 @@ from auvjax.io import write_log
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle
 from identification.logs import read_log
-from identification.objective import Problem, Settings
+from identification.objective import FitProblem, Settings
 from identification.parameters import ParameterSpace
 from identification.sensors import Sensor, expand_sensors
 from identification.statistics import ParameterEstimate, correlation, covariance, judge
@@ -108,7 +108,7 @@ def predict(vehicle: Vehicle, scenarios: Sequence[Scenario], free, suite: Mappin
             write_log(path, cols, meta, order)
             logs.append(read_log(path, vehicle))
     settings = Settings(dt=fit_dt, method=fit_method, free_initial=tuple(free_initial))
-    prob = Problem(vehicle, logs, space, settings)
+    prob = FitProblem(vehicle, logs, space, settings)
     sensors = expand_sensors(suite, range(vehicle.n_thrusters))
     noise = {c: sensors[c].noise for c in prob.channel_names}
     z = prob.z0()
