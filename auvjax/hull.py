@@ -292,16 +292,36 @@ def hull_coefficients(
 
 
 class Estimate(NamedTuple):
-    """:func:`estimate_vehicle`'s result.
+    """:func:`estimate_vehicle`'s result: the vehicle and where each of its numbers came from.
 
     Attributes:
         vehicle: the estimated :class:`~auvjax.vehicle.Vehicle`.
-        comments: ``{key path: how the number was obtained}`` for
-            :func:`~auvjax.vehicle.dump_vehicle`'s ``comments``.
+        provenance: ``{key path: how the number was obtained}``; the command that writes the
+            vehicle file puts each note at the end of its key's line
+            (:func:`~auvjax.vehicle.dump_vehicle`'s ``comments``).
     """
 
     vehicle: Vehicle
-    comments: dict[str, str]
+    provenance: dict[str, str]
+
+
+class _Inputs(NamedTuple):
+    """The estimate's inputs, checked and made numbers (box coordinates, SI units)."""
+
+    dims: np.ndarray  # (3,) L, W, H
+    mass: float
+    rho: float
+    g: float
+    ca_surge: float | None
+    cd: np.ndarray  # (3,)
+    fore_cp_z: float
+    cg: np.ndarray  # (3,)
+    cb: np.ndarray  # (3,)
+    inertia: np.ndarray | None  # (3, 3), or None for the uniform box
+    buoyancy: float
+    cg_given: bool
+    cb_given: bool
+    buoyancy_given: bool
 
 
 def _vector(name: str, value, n: int, rule: str = "finite") -> np.ndarray:
@@ -348,6 +368,159 @@ def _f(x, digits: int = 4) -> str:
     return f"{float(x):.{digits}g}"
 
 
+def _check(
+    dimensions, mass, rho, g, ca_surge, cd, fore_cp_z, cg, cb, inertia, buoyancy
+) -> _Inputs:
+    """:func:`estimate_vehicle`'s arguments checked (HullError names the first bad one)."""
+    L, W, H = _vector("dimensions (L W H)", dimensions, 3, "positive")
+    (m,) = _vector("mass", mass, 1, "positive")
+    (rho,) = _vector("rho", rho, 1, "positive")
+    (g,) = _vector("g", g, 1, "positive")
+    if ca_surge is not None:
+        (ca_surge,) = _vector("ca_surge", ca_surge, 1, "positive")
+    if np.ndim(cd) == 0 or np.size(cd) == 1:
+        cd = np.repeat(np.asarray(cd, dtype=np.float64).reshape(-1), 3)
+    cd_arr = _vector("cd", cd, 3, "non-negative")
+    (fore_cp_z,) = _vector("fore_cp_z", fore_cp_z, 1)
+    cg_given = cg is not None
+    cg = _vector("cg", (0.0, 0.0, 0.0) if cg is None else cg, 3)
+    half = np.array([L, W, H]) / 2
+    if np.any(np.abs(cg) > half):
+        raise HullError(f"cg: {_show(cg)} lies outside the box (half sizes {_show(half)})")
+    cb_given = cb is not None
+    cb = _vector("cb", SEED_CB if cb is None else cb, 3)
+    if np.any(np.abs(cb) > half):
+        default = "" if cb_given else " (the default 2 cm above the centre: give cb inside it)"
+        raise HullError(
+            f"cb: {_show(cb)} lies outside the box (half sizes {_show(half)}){default}"
+        )
+    if buoyancy is None:
+        B = m * g
+    else:
+        (B,) = _vector("buoyancy", buoyancy, 1, "non-negative")
+    I = None if inertia is None else _inertia(inertia)
+    return _Inputs(
+        dims=np.array([L, W, H]),
+        mass=m,
+        rho=rho,
+        g=g,
+        ca_surge=ca_surge,
+        cd=cd_arr,
+        fore_cp_z=fore_cp_z,
+        cg=cg,
+        cb=cb,
+        inertia=I,
+        buoyancy=B,
+        cg_given=cg_given,
+        cb_given=cb_given,
+        buoyancy_given=buoyancy is not None,
+    )
+
+
+def _vehicle(inp: _Inputs, name: str, thrusters: tuple[Thruster, ...]) -> Vehicle:
+    """The vehicle of checked inputs; ``thrusters`` already relative to the CG."""
+    hc = hull_coefficients(inp.dims, inp.mass, inp.rho, inp.ca_surge, inp.fore_cp_z, inp.cg)
+    I = hc.inertia if inp.inertia is None else jnp.asarray(inp.inertia)
+    body = Body(
+        mass=jnp.asarray(inp.mass),
+        inertia=jnp.asarray(I),
+        added_mass=hc.added_mass,
+        buoyancy=jnp.asarray(inp.buoyancy),
+        center_of_buoyancy=jnp.asarray(inp.cb - inp.cg),
+        dimensions=jnp.asarray(inp.dims),
+    )
+    drag = Drag(
+        cd=jnp.asarray(inp.cd),
+        area=hc.area,
+        cp_pos=hc.cp_pos,
+        cp_neg=hc.cp_neg,
+        rotational=hc.rotational,
+    )
+    return Vehicle(
+        name=name,
+        rho=jnp.asarray(inp.rho),
+        g=jnp.asarray(inp.g),
+        body=body,
+        drag=drag,
+        thrusters=thrusters,
+    )
+
+
+def _added_mass_note(inp: _Inputs) -> str:
+    L, W, H = inp.dims
+    Ca = lambda n, b: float(rectangle_added_mass_coefficient(n / b))
+    ca_surge = inp.ca_surge
+    ca_x = (
+        "F = 2.0 (seed's chart)"
+        if ca_surge is not None and ca_surge == SEED_CA_SURGE
+        else f"Ca = {_f(ca_surge)} (given)"
+        if ca_surge is not None
+        else f"Ca(H/L={_f(H / L, 3)}) = {_f(Ca(H, L))}"
+    )
+    return (
+        f"strip theory (model.md): X_udot {ca_x} x rho pi (H/2)^2 W; "
+        f"Y_vdot Ca(H/W={_f(H / W, 3)})={_f(Ca(H, W))} over L; "
+        f"Z_wdot Ca(W/H={_f(W / H, 3)})={_f(Ca(W, H))} over L; "
+        "K_pdot M_qdot N_rdot parallel-axis strip sums, eq. (13)"
+        + ("; N_rdot's surge strips use the surge Ca" if ca_surge is not None else "")
+    )
+
+
+def _rotational_note(inp: _Inputs) -> str:
+    L, W, H = inp.dims
+    Cd = lambda r: float(rectangular_cylinder_drag_coefficient(r))
+    return (
+        "seed eq. (15), 4 leading half faces, 2D Cd (White): "
+        f"x Cd(H/L)={_f(Cd(H / L))} Cd(W/L)={_f(Cd(W / L))}; "
+        f"y Cd(L/W)={_f(Cd(L / W))} Cd(H/W)={_f(Cd(H / W))}; "
+        f"z Cd(L/H)={_f(Cd(L / H))} Cd(W/H)={_f(Cd(W / H))}"
+    )
+
+
+def _provenance(
+    inp: _Inputs, thrusters: Sequence[Thruster], thrusters_source: str | None
+) -> dict[str, str]:
+    """``{key path: how the number was obtained}`` for a vehicle of these inputs."""
+    at_cg = "" if not inp.cg_given else ", relative to the CG"
+    notes = {
+        "rho": "seed" if inp.rho == RHO else "given",
+        "g": "model.md" if inp.g == G else "given",
+        "body.mass": "given",
+        "body.inertia": (
+            "given (about the CG)"
+            if inp.inertia is not None
+            else "uniform box about its centre: m (W^2+H^2)/12, m (L^2+H^2)/12, m (L^2+W^2)/12"
+            + (" (kept about the moved CG)" if inp.cg_given else "")
+        ),
+        "body.added_mass": _added_mass_note(inp),
+        "body.buoyancy": "given" if inp.buoyancy_given else "neutral: B = m g",
+        "body.center_of_buoyancy": (
+            ("given" if inp.cb_given else "CB 2 cm above the box centre (model.md estimate)")
+            + (", relative to the CG" if inp.cg_given else "")
+        ),
+        "body.dimensions": "L W H of the hull box (given)",
+        "drag.cd": ("cube (White), seed" if np.all(inp.cd == SEED_CD) else "given"),
+        "drag.area": "face normal to the flow: W H, L H, L W",
+        "drag.cp_pos": (
+            "face centres; fore plane "
+            + (
+                "1 in above the centre (seed)"
+                if inp.fore_cp_z == SEED_FORE_CP_Z
+                else f"z = {_f(inp.fore_cp_z)} m (given)"
+            )
+            + at_cg
+        ),
+        "drag.cp_neg": "face centres" + at_cg,
+        "drag.rotational": _rotational_note(inp),
+    }
+    if thrusters_source:
+        for t in thrusters:
+            notes[f"thrusters.{t.name}.name"] = thrusters_source
+            if inp.cg_given:
+                notes[f"thrusters.{t.name}.position"] = "relative to the CG"
+    return {k: v for k, v in notes.items() if v}
+
+
 def estimate_vehicle(
     dimensions: Sequence[float],
     mass: float,
@@ -389,133 +562,25 @@ def estimate_vehicle(
         buoyancy: B [N] (default m g, neutral).
         thrusters: the thrusters, positions in box coordinates (default AUViking's, from the
             shipped vehicle file); their positions are shifted to be relative to the CG.
-        thrusters_source: where ``thrusters`` came from, for the comments.
+        thrusters_source: where ``thrusters`` came from, for the provenance notes.
 
     Returns:
-        The vehicle and ``{key path: note}`` comments for :func:`~auvjax.vehicle.dump_vehicle`.
+        The vehicle and its provenance, ``{key path: note}`` (the ``comments`` a command gives
+        :func:`~auvjax.vehicle.dump_vehicle`).
 
     Raises:
         HullError: a non-positive or non-finite size, mass, rho, g, ca_surge, a negative cd or
             buoyancy, a CG outside the box, an inertia that is not symmetric positive definite.
     """
-    L, W, H = _vector("dimensions (L W H)", dimensions, 3, "positive")
-    (m,) = _vector("mass", mass, 1, "positive")
-    (rho,) = _vector("rho", rho, 1, "positive")
-    (g,) = _vector("g", g, 1, "positive")
-    if ca_surge is not None:
-        (ca_surge,) = _vector("ca_surge", ca_surge, 1, "positive")
-    if np.ndim(cd) == 0 or np.size(cd) == 1:
-        cd = np.repeat(np.asarray(cd, dtype=np.float64).reshape(-1), 3)
-    cd_arr = _vector("cd", cd, 3, "non-negative")
-    (fore_cp_z,) = _vector("fore_cp_z", fore_cp_z, 1)
-    cg_given = cg is not None
-    cg = _vector("cg", (0.0, 0.0, 0.0) if cg is None else cg, 3)
-    half = np.array([L, W, H]) / 2
-    if np.any(np.abs(cg) > half):
-        raise HullError(f"cg: {_show(cg)} lies outside the box (half sizes {_show(half)})")
-    cb_given = cb is not None
-    cb = _vector("cb", SEED_CB if cb is None else cb, 3)
-    if np.any(np.abs(cb) > half):
-        default = "" if cb_given else " (the default 2 cm above the centre: give cb inside it)"
-        raise HullError(
-            f"cb: {_show(cb)} lies outside the box (half sizes {_show(half)}){default}"
-        )
-    weight = m * g
-    if buoyancy is None:
-        B = weight
-    else:
-        (B,) = _vector("buoyancy", buoyancy, 1, "non-negative")
-    dims = np.array([L, W, H])
-
-    hc = hull_coefficients(dims, m, rho, ca_surge, fore_cp_z, cg)
-    I = hc.inertia if inertia is None else jnp.asarray(_inertia(inertia))
-
+    inp = _check(dimensions, mass, rho, g, ca_surge, cd, fore_cp_z, cg, cb, inertia, buoyancy)
     if thrusters is None:
         thrusters = load_vehicle("auviking").thrusters
         thrusters_source = "the AUViking thrusters (shipped auviking.toml)"
     thrusters = tuple(
-        dataclasses.replace(t, position=jnp.asarray(t.position) - jnp.asarray(cg))
+        dataclasses.replace(t, position=jnp.asarray(t.position) - jnp.asarray(inp.cg))
         for t in thrusters
     )
     if not thrusters:
         raise HullError("thrusters: at least one thruster is needed")
-
-    body = Body(
-        mass=jnp.asarray(m),
-        inertia=jnp.asarray(I),
-        added_mass=hc.added_mass,
-        buoyancy=jnp.asarray(B),
-        center_of_buoyancy=jnp.asarray(cb - cg),
-        dimensions=jnp.asarray(dims),
-    )
-    drag = Drag(
-        cd=jnp.asarray(cd_arr),
-        area=hc.area,
-        cp_pos=hc.cp_pos,
-        cp_neg=hc.cp_neg,
-        rotational=hc.rotational,
-    )
-    vehicle = Vehicle(
-        name=name, rho=jnp.asarray(rho), g=jnp.asarray(g), body=body, drag=drag, thrusters=thrusters
-    )
-
-    # ---- notes: how each number was obtained
-    Ca = lambda n, b: float(rectangle_added_mass_coefficient(n / b))
-    Cd = lambda r: float(rectangular_cylinder_drag_coefficient(r))
-    ca_x = (
-        "F = 2.0 (seed's chart)"
-        if ca_surge is not None and ca_surge == SEED_CA_SURGE
-        else f"Ca = {_f(ca_surge)} (given)"
-        if ca_surge is not None
-        else f"Ca(H/L={_f(H / L, 3)}) = {_f(Ca(H, L))}"
-    )
-    at_cg = "" if not cg_given else ", relative to the CG"
-    comments = {
-        "rho": "seed" if rho == RHO else "given",
-        "g": "model.md" if g == G else "given",
-        "body.mass": "given",
-        "body.inertia": (
-            "given (about the CG)"
-            if inertia is not None
-            else "uniform box about its centre: m (W^2+H^2)/12, m (L^2+H^2)/12, m (L^2+W^2)/12"
-            + (" (kept about the moved CG)" if cg_given else "")
-        ),
-        "body.added_mass": (
-            f"strip theory (model.md): X_udot {ca_x} x rho pi (H/2)^2 W; "
-            f"Y_vdot Ca(H/W={_f(H / W, 3)})={_f(Ca(H, W))} over L; "
-            f"Z_wdot Ca(W/H={_f(W / H, 3)})={_f(Ca(W, H))} over L; "
-            "K_pdot M_qdot N_rdot parallel-axis strip sums, eq. (13)"
-            + ("; N_rdot's surge strips use the surge Ca" if ca_surge is not None else "")
-        ),
-        "body.buoyancy": "neutral: B = m g" if buoyancy is None else "given",
-        "body.center_of_buoyancy": (
-            ("given" if cb_given else "CB 2 cm above the box centre (model.md estimate)")
-            + (", relative to the CG" if cg_given else "")
-        ),
-        "body.dimensions": "L W H of the hull box (given)",
-        "drag.cd": ("cube (White), seed" if np.all(cd_arr == SEED_CD) else "given"),
-        "drag.area": "face normal to the flow: W H, L H, L W",
-        "drag.cp_pos": (
-            "face centres; fore plane "
-            + (
-                "1 in above the centre (seed)"
-                if fore_cp_z == SEED_FORE_CP_Z
-                else f"z = {_f(fore_cp_z)} m (given)"
-            )
-            + at_cg
-        ),
-        "drag.cp_neg": "face centres" + at_cg,
-        "drag.rotational": (
-            "seed eq. (15), 4 leading half faces, 2D Cd (White): "
-            f"x Cd(H/L)={_f(Cd(H / L))} Cd(W/L)={_f(Cd(W / L))}; "
-            f"y Cd(L/W)={_f(Cd(L / W))} Cd(H/W)={_f(Cd(H / W))}; "
-            f"z Cd(L/H)={_f(Cd(L / H))} Cd(W/H)={_f(Cd(W / H))}"
-        ),
-    }
-    if thrusters_source:
-        for t in thrusters:
-            comments[f"thrusters.{t.name}.name"] = thrusters_source
-            if cg_given:
-                comments[f"thrusters.{t.name}.position"] = "relative to the CG"
-    comments = {k: v for k, v in comments.items() if v}
-    return Estimate(vehicle, comments)
+    vehicle = _vehicle(inp, name, thrusters)
+    return Estimate(vehicle, _provenance(inp, thrusters, thrusters_source))

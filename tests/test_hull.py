@@ -193,7 +193,7 @@ def test_overrides():
     assert float(v.drag.cp_pos[0, 2]) == -0.0508
     assert float(v.body.buoyancy) == 300.0 and float(v.body.mass) == 30.0
     np.testing.assert_allclose(v.body.inertia, np.diag([0.6, 1.0, 1.5]))
-    assert "given" in est.comments["body.inertia"]
+    assert "given" in est.provenance["body.inertia"]
     # Default buoyancy is neutral for any mass.
     v = hull.estimate_vehicle(BOX, 30.0).vehicle
     close(v.body.buoyancy, 30.0 * 9.81, 1e-14)
@@ -266,7 +266,7 @@ def test_thrusters_file(tmp_path):
     np.testing.assert_allclose(t.direction, [1.0, 0.0, 0.0])  # normalised, as in vehicle files
     est = hull.estimate_vehicle(BOX, MASS, thrusters=(t,), thrusters_source=f"from {path}")
     assert est.vehicle.thruster_names == ("aft",)
-    assert est.comments["thrusters.aft.name"] == f"from {path}"
+    assert est.provenance["thrusters.aft.name"] == f"from {path}"
 
 
 @pytest.mark.parametrize(

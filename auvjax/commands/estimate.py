@@ -54,6 +54,15 @@ def register(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.error = _one_line_error(p.prog)  # bad arguments fail with one line, like other errors
+    _add_box_arguments(p)
+    _add_coefficient_arguments(p)
+    _add_body_arguments(p)
+    common.add_set_argument(p)
+    p.set_defaults(func=run)
+
+
+def _add_box_arguments(p: argparse.ArgumentParser) -> None:
+    """The box, the mass, the thrusters and the file: what every estimate names."""
     p.add_argument(
         "--box",
         nargs=3,
@@ -71,6 +80,10 @@ def register(sub) -> None:
     )
     p.add_argument("--out", metavar="FILE", help="vehicle TOML to write (default: stdout)")
     p.add_argument("--name", default="estimate", help="vehicle name (default: estimate)")
+
+
+def _add_coefficient_arguments(p: argparse.ArgumentParser) -> None:
+    """The fluid and the hydrodynamic choices (defaults: the seed's)."""
     p.add_argument(
         "--rho", type=float, default=1000.0, help="water density [kg/m^3] (default 1000)"
     )
@@ -99,6 +112,10 @@ def register(sub) -> None:
         help="z of the fore-plane centre of pressure, box coordinates, z down [m] "
         "(default -0.0254: 1 in above the centre; the seed's variant -0.0508)",
     )
+
+
+def _add_body_arguments(p: argparse.ArgumentParser) -> None:
+    """Measured rigid-body values that replace the box's estimates."""
     p.add_argument(
         "--cg",
         nargs=3,
@@ -124,8 +141,6 @@ def register(sub) -> None:
     p.add_argument(
         "--buoyancy", type=float, metavar="B", help="buoyancy [N] (default m g: neutral)"
     )
-    common.add_set_argument(p)
-    p.set_defaults(func=run)
 
 
 def _command_line(args: argparse.Namespace) -> str:
@@ -161,8 +176,7 @@ def _command_line(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvjax import __version__
-    from auvjax.hull import HullError, estimate_vehicle
+    from auvjax.hull import HullError
     from auvjax.io import atomic_write_text
     from auvjax.vehicle import dump_vehicle, load_thrusters, parse_vehicle
 
@@ -173,6 +187,29 @@ def run(args: argparse.Namespace) -> int:
         raise HullError(f"--inertia: expected 3 numbers (Ixx Iyy Izz) or 9, got {n}")
     common.check_outputs([("--out", args.out)], inputs=[("the --thrusters file", args.thrusters)])
     thrusters = load_thrusters(args.thrusters) if args.thrusters else None
+    vehicle, comments = _estimate(args, thrusters)
+    if args.set:
+        vehicle = _apply_set(vehicle, comments, args.set)
+
+    text = dump_vehicle(vehicle, comments=comments, header=_header(args))
+    target = args.out or "<stdout>"
+    parse_vehicle(tomllib.loads(text), target)  # the file must load (same rules as simulate)
+    if args.out:
+        atomic_write_text(args.out, text)
+        print(f"wrote {args.out} (vehicle {vehicle.name!r}, {vehicle.n_thrusters} thrusters)")
+    else:
+        try:
+            sys.stdout.write(text)
+            sys.stdout.flush()
+        except BrokenPipeError:  # `auvjax estimate ... | head`: the reader left, not an error
+            sys.stdout = None
+    return 0
+
+
+def _estimate(args: argparse.Namespace, thrusters):
+    """The estimated vehicle and its provenance notes (to become the file's comments)."""
+    from auvjax.hull import HullError, estimate_vehicle
+
     try:
         est = estimate_vehicle(
             args.box,
@@ -192,14 +229,23 @@ def run(args: argparse.Namespace) -> int:
         )
     except HullError as exc:  # name the option: "dimensions (L W H): ..." -> "--box: ..."
         raise HullError(_option_message(str(exc))) from None
-    vehicle, comments = est.vehicle, dict(est.comments)
-    if args.set:
-        values = common.parse_assignments(vehicle, args.set)
-        vehicle = common.apply_overrides(vehicle, values)
-        for path, value in values.items():
-            key = path.split("[", 1)[0]
-            note = f"{path} = {value:g} set by --set"
-            comments[key] = f"{comments[key]}; {note}" if comments.get(key) else note
+    return est.vehicle, dict(est.provenance)
+
+
+def _apply_set(vehicle, comments: dict[str, str], assignments: list[str]):
+    """``vehicle`` with the --set values; each one noted in ``comments`` (updated in place)."""
+    values = common.parse_assignments(vehicle, assignments)
+    vehicle = common.apply_overrides(vehicle, values)
+    for path, value in values.items():
+        key = path.split("[", 1)[0]
+        note = f"{path} = {value:g} set by --set"
+        comments[key] = f"{comments[key]}; {note}" if comments.get(key) else note
+    return vehicle
+
+
+def _header(args: argparse.Namespace) -> str:
+    """The file's opening comment: the command that made it, the method, the thrusters."""
+    from auvjax import __version__
 
     if args.thrusters:
         origin = f"Thrusters: from {args.thrusters}."
@@ -208,7 +254,7 @@ def run(args: argparse.Namespace) -> int:
             "Thrusters: the AUViking thrusters (auvjax/data/auviking.toml), since no "
             "--thrusters file was given; replace them for another vehicle."
         )
-    header = "\n".join(
+    return "\n".join(
         [
             f"Vehicle estimated from a hull box by auvjax estimate (auvjax {__version__}):",
             f"  {_command_line(args)}",
@@ -218,19 +264,6 @@ def run(args: argparse.Namespace) -> int:
             origin,
         ]
     )
-    text = dump_vehicle(vehicle, comments=comments, header=header)
-    target = args.out or "<stdout>"
-    parse_vehicle(tomllib.loads(text), target)  # the file must load (same rules as simulate)
-    if args.out:
-        atomic_write_text(args.out, text)
-        print(f"wrote {args.out} (vehicle {vehicle.name!r}, {vehicle.n_thrusters} thrusters)")
-    else:
-        try:
-            sys.stdout.write(text)
-            sys.stdout.flush()
-        except BrokenPipeError:  # `auvjax estimate ... | head`: the reader left, not an error
-            sys.stdout = None
-    return 0
 
 
 _OPTIONS = {
