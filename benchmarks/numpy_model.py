@@ -108,24 +108,10 @@ def _rotation(phi, theta, psi):
     return R
 
 
-def rhs(x, volts, q):
-    """dx/dt of model.md.
-
-    Args:
-        x: states (..., 12 + 2n).
-        volts: thruster voltages (..., n) [V].
-        q: :func:`prepare`'d parameters (leading batch axes broadcast with x's).
-    """
-    x = np.asarray(x, dtype=np.float64)
-    n = q["n"]
-    vel_I, betadot, beta = x[..., 0:3], x[..., 3:6], x[..., 9:12]
-    Ua, Omega = x[..., 12::2], x[..., 13::2]
-    phi, theta, psi = beta[..., 0], beta[..., 1], beta[..., 2]
+def _body_velocities(vel_I, betadot, phi, theta, psi):
+    """Frames and state (eqs. 3-6): R, v_B = R^T v_I, omega_B = T^-1 betadot."""
     sf, cf = np.sin(phi), np.cos(phi)
     st, ct = np.sin(theta), np.cos(theta)
-    phid, thd = betadot[..., 0], betadot[..., 1]
-
-    # Kinematics (eqs. 3-6): v_B = R^T v_I, omega_B = T^-1 betadot.
     R = _rotation(phi, theta, psi)
     v = np.einsum("...ji,...j->...i", R, vel_I)
     zero, one = np.zeros_like(phi), np.ones_like(phi)
@@ -134,9 +120,15 @@ def rhs(x, volts, q):
         (zero, cf, sf * ct),
         (zero, -sf, cf * ct),
     ))
-    w = _mv(T_inv, betadot)
+    return R, v, _mv(T_inv, betadot)
 
-    # Thrusters (Healey four-quadrant map, eqs. 18-34, atan2 form of model.md).
+
+def _thrusters(v, w, Ua, Omega, volts, q):
+    """Thrusters (Healey four-quadrant map, eqs. 18-34, atan2 form of model.md).
+
+    Returns:
+        (force (..., 3), moment (..., 3), Uadot (..., n), Omegadot (..., n)).
+    """
     r_k, d_k = q["position"], q["direction"]  # (n, 3)
     U = np.sum(d_k * (v[..., None, :] + _cross(w[..., None, :], r_k)), axis=-1)  # (..., n)
     Up = 0.7 * q["radius"] * Omega
@@ -155,31 +147,39 @@ def rhs(x, volts, q):
     f_thr = thrust[..., None] * d_k  # (..., n, 3)
     F = np.sum(f_thr, axis=-2)
     M = np.sum(_cross(r_k, f_thr), axis=-2)
+    return F, M, Uadot, Omegadot
 
-    # Translational drag (eq. 14) at the centre of pressure of the face meeting the flow.
+
+def _translational_drag(v, q):
+    """Translational drag (eq. 14) at the centre of pressure of the face meeting the flow."""
     F_d = -q["half_rho_A_cd"] * v * np.abs(v)  # (..., 3), F_d[i] along body axis i
     cp = np.where(v[..., :, None] > 0, q["cp_pos"], q["cp_neg"])  # (..., 3, 3): row i for F_i
-    F = F + F_d
-    M = M + np.sum(_cross(cp, F_d[..., :, None] * np.eye(3)), axis=-2)
+    return F_d, np.sum(_cross(cp, F_d[..., :, None] * np.eye(3)), axis=-2)
 
-    # Rotational drag (eq. 15).
-    M = M - q["K_rot"] * w * np.abs(w)
 
-    # Restoring: weight at the CG, buoyancy at r_B; R^T e_z is R's last row.
+def _rotational_drag(w, q):
+    """Rotational drag (eq. 15): the moment -K_i omega_i |omega_i|, as the magnitude K w |w|."""
+    return q["K_rot"] * w * np.abs(w)
+
+
+def _restoring(R, q):
+    """Restoring: weight at the CG, buoyancy at r_B; R^T e_z is R's last row."""
     down = R[..., 2, :]
     W, B = np.asarray(q["weight"])[..., None], np.asarray(q["buoyancy"])[..., None]
-    F = F + (W - B) * down
-    M = M + _cross(q["r_B"], -B * down)
+    return (W - B) * down, _cross(q["r_B"], -B * down)
 
-    # Rigid-body Coriolis C_RB(nu) nu = (m w x v, w x I w).
+
+def _coriolis(v, w, q):
+    """Rigid-body Coriolis C_RB(nu) nu = (m w x v, w x I w) (eqs. 1-2)."""
     m = np.asarray(q["mass"])[..., None]
-    F = F - m * _cross(w, v)
-    M = M - _cross(w, _mv(q["inertia"], w))
+    return m * _cross(w, v), _cross(w, _mv(q["inertia"], w))
 
-    nudot = _mv(q["M_inv"], np.concatenate([F, M], axis=-1))
-    vdot, wdot = nudot[..., :3], nudot[..., 3:]
 
-    # Back to the state's rates (eqs. 7-8): a_I = R (w x v + vdot), betaddot = Tdot w + T wdot.
+def _state_rates(R, v, w, vdot, wdot, phi, theta, phid, thd):
+    """Back to the state's rates (eqs. 7-8): a_I = R (w x v + vdot), betaddot = Tdot w + T wdot."""
+    sf, cf = np.sin(phi), np.cos(phi)
+    st, ct = np.sin(theta), np.cos(theta)
+    zero, one = np.zeros_like(phi), np.ones_like(phi)
     a_I = _mv(R, _cross(w, v) + vdot)
     sec = 1.0 / ct
     tt = st * sec
@@ -195,8 +195,40 @@ def rhs(x, volts, q):
         (zero, -sf * phid, -cf * phid),
         (zero, cf * sec * phid + sf * sec * tt * thd, -sf * sec * phid + cf * sec * tt * thd),
     ))
-    betaddot = _mv(T_dot, w) + _mv(T, wdot)
+    return a_I, _mv(T_dot, w) + _mv(T, wdot)
 
+
+def rhs(x, volts, q):
+    """dx/dt of model.md.
+
+    Args:
+        x: states (..., 12 + 2n).
+        volts: thruster voltages (..., n) [V].
+        q: :func:`prepare`'d parameters (leading batch axes broadcast with x's).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    n = q["n"]
+    vel_I, betadot, beta = x[..., 0:3], x[..., 3:6], x[..., 9:12]
+    Ua, Omega = x[..., 12::2], x[..., 13::2]
+    phi, theta, psi = beta[..., 0], beta[..., 1], beta[..., 2]
+    R, v, w = _body_velocities(vel_I, betadot, phi, theta, psi)
+
+    # (M_RB + M_A) nudot = tau_thrusters + tau_drag + tau_restoring - C_RB(nu) nu
+    F, M, Uadot, Omegadot = _thrusters(v, w, Ua, Omega, volts, q)
+    F_d, M_d = _translational_drag(v, q)
+    F = F + F_d
+    M = M + M_d
+    M = M - _rotational_drag(w, q)
+    F_g, M_g = _restoring(R, q)
+    F = F + F_g
+    M = M + M_g
+    F_c, M_c = _coriolis(v, w, q)
+    F = F - F_c
+    M = M - M_c
+    nudot = _mv(q["M_inv"], np.concatenate([F, M], axis=-1))
+    vdot, wdot = nudot[..., :3], nudot[..., 3:]
+
+    a_I, betaddot = _state_rates(R, v, w, vdot, wdot, phi, theta, betadot[..., 0], betadot[..., 1])
     thr_dot = np.stack([Uadot, Omegadot], axis=-1).reshape((*Uadot.shape[:-1], 2 * n))
     shape = np.broadcast_shapes(a_I.shape, thr_dot.shape[:-1] + (3,))
     parts = [a_I, betaddot, vel_I, betadot]
