@@ -539,9 +539,22 @@ def _g(x: float, digits: int = 3) -> str:
 
 def report_markdown(rep: dict) -> str:
     """:func:`report` as a markdown page (``docs/reproduction/calibration.md``)."""
+    L = _md_intro(rep) + _md_targets(rep["targets"]) + _md_parameters(rep)
+    L += _md_unknowns(rep["unknowns"])
+    if "sensitivity" in rep:
+        L += _md_sensitivity(rep["sensitivity"])
+    if rep["checks"]:
+        L += _md_checks(rep["checks"], rep["optimizer"]["cost"])
+    if rep["warnings"]:
+        L += ["", "## Warnings of the fit", ""] + [f"- {w}" for w in rep["warnings"]]
+    return "\n".join(L).rstrip() + "\n"
+
+
+def _md_intro(rep: dict) -> list[str]:
+    """The page's title, the method and the optimiser's outcome."""
     L = ["# Calibration of AUViking to the seed report's figures", ""]
-    L += [f"Written by `{rep['command']}` ({'auvjax/studies/calibration.py'}: the targets, the bounds "
-          "and their justification). Targets: the seed's reported figures, "
+    L += [f"Written by `{rep['command']}` (auvjax/studies/calibration.py: the targets, the "
+          "bounds and their justification). Targets: the seed's reported figures, "
           f"{rep['source']}; each taken as known to 10% (its tolerance, the weight of its "
           "residual and one standard deviation in the standard errors). Fit: "
           "Levenberg-Marquardt (`identification.features.fit_features`) with forward-mode "
@@ -551,19 +564,28 @@ def report_markdown(rep: dict) -> str:
     L += [f"Optimiser: {o['message']}; {o['iterations']} iterations, cost {o['cost']:.4g} "
           f"(1/2 sum of squared residuals in tolerances), {o['wall_time_s']:.0f} s "
           f"({o['compile_time_s']:.0f} s of it compiling).", ""]
-    L += ["## Targets", "",
-          "| target | seed | reference | calibrated | residual [tol] | fitted | why not |",
-          "| --- | --- | --- | --- | --- | --- | --- |"]
-    for t in rep["targets"]:
+    return L
+
+
+def _md_targets(targets: list[dict]) -> list[str]:
+    L = ["## Targets", "",
+         "| target | seed | reference | calibrated | residual [tol] | fitted | why not |",
+         "| --- | --- | --- | --- | --- | --- | --- |"]
+    for t in targets:
         L.append(f"| {t['label']} | {_g(t['seed'])} | {_g(t['reference'], 4)} | "
                  f"{_g(t['value'], 4)} | {t['residual']:+.2f} | "
                  f"{'yes' if t['fitted'] else 'no'} | {t['reason']} |")
-    L += ["", "## Parameters", "",
-          "Each fitted value with its standard error (delta method from (J^T J)^-1), and "
-          "whether the targets pin it down (relative standard error at most 10%, no "
-          "correlation above 0.95).", "",
-          "| parameter | bounds | reference | calibrated | std error | rel. | identifiable |",
-          "| --- | --- | --- | --- | --- | --- | --- |"]
+    return L
+
+
+def _md_parameters(rep: dict) -> list[str]:
+    """The fitted values with their standard errors, then their correlations."""
+    L = ["", "## Parameters", "",
+         "Each fitted value with its standard error (delta method from (J^T J)^-1), and "
+         "whether the targets pin it down (relative standard error at most 10%, no "
+         "correlation above 0.95).", "",
+         "| parameter | bounds | reference | calibrated | std error | rel. | identifiable |",
+         "| --- | --- | --- | --- | --- | --- | --- |"]
     for e in rep["parameters"]:
         lo, hi = e["bounds"]
         L.append(f"| `{e['name']}` | {_g(lo, 4)} to {_g(hi, 4)} | {_g(e['reference'], 5)} | "
@@ -576,50 +598,59 @@ def report_markdown(rep: dict) -> str:
           "| --- " * (len(c["names"]) + 1) + "|"]
     for n, row in zip(c["names"], c["matrix"], strict=True):
         L.append(f"| `{n}` | " + " | ".join(f"{x:+.2f}" for x in row) + " |")
-    L += ["", "## Every unknown: bounds, justification, and whether it is fitted", "",
-          "| unknown | bounds | why these bounds | fitted | why not |",
-          "| --- | --- | --- | --- | --- |"]
-    for u in rep["unknowns"]:
+    return L
+
+
+def _md_unknowns(unknowns: list[dict]) -> list[str]:
+    L = ["", "## Every unknown: bounds, justification, and whether it is fitted", "",
+         "| unknown | bounds | why these bounds | fitted | why not |",
+         "| --- | --- | --- | --- | --- |"]
+    for u in unknowns:
         lo, hi = u["bounds"]
         L.append(f"| `{u['name']}`: {u['label']} | {_g(lo, 4)} to {_g(hi, 4)} | "
                  f"{u['justification']} | {'yes' if u['fitted'] else 'no'} | {u['reason']} |")
-    if "sensitivity" in rep:
-        s = rep["sensitivity"]
-        L += ["", "## Which target constrains which parameter", "",
-              "Change of each target, in tolerances (10% of the seed's figure), for a step of "
-              "each unknown at the calibrated vehicle (step: 10% of its value; 1 N for the "
-              "buoyancy). A column of near-zeros is a parameter no figure constrains.", "",
-              "| target | " + " | ".join(f"`{p}` ({_g(st, 2)})" for p, st in
-                                        zip(s["parameters"], s["steps"], strict=True)) + " |",
-              "| --- " * (len(s["parameters"]) + 1) + "|"]
-        for tname, row in zip(s["targets"], s["per_step"], strict=True):
-            L.append(f"| {tname} | " + " | ".join(f"{x:+.2f}" for x in row) + " |")
-        L += ["", "Each unknown that is not fitted, if it were fitted together with the fitted "
-              "ones (relative standard error; its most correlated partner):", "",
-              "| unknown | rel. std error | most correlated with |", "| --- | --- | --- |"]
-        for name, d in s["if_also_fitted"].items():
-            rse = d["relative_std_error"]
-            rse_s = f"{100 * rse:.3g}%" if math.isfinite(rse) else "inf (not separable)"
-            part = f"`{d['partner']}` ({d['correlation']:+.3f})" if d["partner"] else "n/a"
-            L.append(f"| `{name}` | {rse_s} | {part} |")
-    if rep["checks"]:
-        L += ["", "## Checks: the figures left out, fitted as well", "",
-              "Each figure the calibration leaves out, added to the fit (the others kept): "
-              "where the fit then goes. If a figure were consistent with the others, adding "
-              "it would cost nothing; these show what it costs.", ""]
-        for name, ch in rep["checks"].items():
-            L += [f"### with `{name}`", "",
-                  f"{ch['iterations']} iterations, cost {ch['cost']:.4g} (the calibration's: "
-                  f"{o['cost']:.4g}).", "",
-                  "| target | seed | this fit | residual [tol] | fitted |",
-                  "| --- | --- | --- | --- | --- |"]
-            for t in ch["targets"]:
-                L.append(f"| {t['name']} | {_g(t['seed'])} | {_g(t['value'], 4)} | "
-                         f"{t['residual']:+.2f} | {'yes' if t['fitted'] else 'no'} |")
-            L += ["", "| parameter | value | std error |", "| --- | --- | --- |"]
-            for e in ch["parameters"]:
-                L.append(f"| `{e['name']}` | {_g(e['value'], 5)} | {_g(e['std_error'], 2)} |")
-            L.append("")
-    if rep["warnings"]:
-        L += ["", "## Warnings of the fit", ""] + [f"- {w}" for w in rep["warnings"]]
-    return "\n".join(L).rstrip() + "\n"
+    return L
+
+
+def _md_sensitivity(s: dict) -> list[str]:
+    """Which target constrains which parameter, and the unknowns left out if fitted too."""
+    L = ["", "## Which target constrains which parameter", "",
+         "Change of each target, in tolerances (10% of the seed's figure), for a step of "
+         "each unknown at the calibrated vehicle (step: 10% of its value; 1 N for the "
+         "buoyancy). A column of near-zeros is a parameter no figure constrains.", "",
+         "| target | " + " | ".join(f"`{p}` ({_g(st, 2)})" for p, st in
+                                   zip(s["parameters"], s["steps"], strict=True)) + " |",
+         "| --- " * (len(s["parameters"]) + 1) + "|"]
+    for tname, row in zip(s["targets"], s["per_step"], strict=True):
+        L.append(f"| {tname} | " + " | ".join(f"{x:+.2f}" for x in row) + " |")
+    L += ["", "Each unknown that is not fitted, if it were fitted together with the fitted "
+          "ones (relative standard error; its most correlated partner):", "",
+          "| unknown | rel. std error | most correlated with |", "| --- | --- | --- |"]
+    for name, d in s["if_also_fitted"].items():
+        rse = d["relative_std_error"]
+        rse_s = f"{100 * rse:.3g}%" if math.isfinite(rse) else "inf (not separable)"
+        part = f"`{d['partner']}` ({d['correlation']:+.3f})" if d["partner"] else "n/a"
+        L.append(f"| `{name}` | {rse_s} | {part} |")
+    return L
+
+
+def _md_checks(checks: dict, cost: float) -> list[str]:
+    """Each left-out figure fitted as well: where the fit goes (``cost``: the calibration's)."""
+    L = ["", "## Checks: the figures left out, fitted as well", "",
+         "Each figure the calibration leaves out, added to the fit (the others kept): "
+         "where the fit then goes. If a figure were consistent with the others, adding "
+         "it would cost nothing; these show what it costs.", ""]
+    for name, ch in checks.items():
+        L += [f"### with `{name}`", "",
+              f"{ch['iterations']} iterations, cost {ch['cost']:.4g} (the calibration's: "
+              f"{cost:.4g}).", "",
+              "| target | seed | this fit | residual [tol] | fitted |",
+              "| --- | --- | --- | --- | --- |"]
+        for t in ch["targets"]:
+            L.append(f"| {t['name']} | {_g(t['seed'])} | {_g(t['value'], 4)} | "
+                     f"{t['residual']:+.2f} | {'yes' if t['fitted'] else 'no'} |")
+        L += ["", "| parameter | value | std error |", "| --- | --- | --- |"]
+        for e in ch["parameters"]:
+            L.append(f"| `{e['name']}` | {_g(e['value'], 5)} | {_g(e['std_error'], 2)} |")
+        L.append("")
+    return L
