@@ -114,6 +114,86 @@ def _damped_step(A, g, mu, d):
     return h, predicted
 
 
+class _Trial(NamedTuple):
+    """The outcome of one iteration's damped steps (:func:`_damped_trial`)."""
+
+    x: np.ndarray | None  # the accepted point; None when the loop ended the fit instead
+    cost: float  # its cost
+    step: float  # |h| of the last step tried
+    rejected: int  # steps rejected before it
+    evaluations: int  # residual evaluations spent
+    mu: float  # the damping after the trial
+    nu: float  # its growth factor after the trial
+    stop: tuple | None  # (status, message) when no step was accepted
+
+
+def _damped_trial(residual, x, A, g, cost, mu, nu, d_scale, xtol) -> _Trial:
+    """Steps of growing damping from x until one lowers the cost (Nielsen's update: on success
+    mu shrinks by max(1/3, 1 - (2 rho - 1)^3) and nu resets to 2; on failure, a failed
+    simulation included, mu grows by nu and nu doubles), a step below ``xtol`` (converged),
+    or damping beyond 1e16 / 30 rejections (no progress)."""
+    rejected = evaluations = 0
+    while True:
+        h, predicted = _damped_step(jnp.asarray(A), jnp.asarray(g), mu, jnp.asarray(d_scale))
+        h = np.asarray(h)
+        predicted = float(predicted)
+        hnorm = float(np.linalg.norm(h))
+        if hnorm <= xtol * (float(np.linalg.norm(x)) + xtol):
+            return _Trial(None, cost, hnorm, rejected, evaluations, mu, nu,
+                          (0, f"converged: step {hnorm:.2e} below xtol"))
+        x_new = x + h
+        r_new, ok_new = residual(x_new)
+        evaluations += 1
+        cost_new = 0.5 * float(jnp.sum(r_new * r_new)) if ok_new else math.inf
+        rho = (cost - cost_new) / predicted if predicted > 0 and ok_new else -1.0
+        if ok_new and math.isfinite(cost_new) and rho > 0:
+            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            return _Trial(x_new, cost_new, hnorm, rejected, evaluations, mu, 2.0, None)
+        rejected += 1
+        mu *= nu
+        nu *= 2.0
+        if mu > 1e16 or rejected > 30:
+            return _Trial(None, cost, hnorm, rejected, evaluations, mu, nu,
+                          (2, "damping grew without a cost decrease (no progress)"))
+
+
+def _lm_converged(sg, decrease, cost, hnorm, x, history, *, gtol, ftol, xtol, stall,
+                  stall_window) -> tuple | None:
+    """(0, message) when an accepted step meets a convergence test, else None: scaled
+    gradient, relative cost decrease, the stall over the last iterations, step length, in
+    that order."""
+    if sg <= gtol:
+        return 0, f"converged: scaled gradient {sg:.2e} <= gtol {gtol:g}"
+    if decrease <= ftol * cost:
+        return 0, f"converged: relative cost decrease {decrease / cost:.1e} <= ftol"
+    if stall is not None and len(history) > stall_window:
+        fell = history[-1 - stall_window]["cost"] - cost
+        if fell < stall:
+            return 0, (f"converged: the cost fell by {fell:.2g} (< {stall:g}) over the last "
+                       f"{stall_window} iterations")
+    if hnorm <= xtol * (float(np.linalg.norm(x)) + xtol):
+        return 0, f"converged: step {hnorm:.2e} below xtol"
+    return None
+
+
+def _lm_line(it, cost, g, sg, trial: _Trial | None = None) -> str:
+    """One iteration's progress line."""
+    line = (f"  LM iter {it:3d}: cost {cost:.8g}  |grad| {np.max(np.abs(g)):.3e}  "
+            f"scaled grad {sg:.2e}")
+    if trial is None:
+        return line
+    return (line + f"  step {trial.step:.3e}  mu {trial.mu:.1e}"
+            + (f"  ({trial.rejected} rejected)" if trial.rejected else ""))
+
+
+def _lm_point(linearize, x):
+    """(ok, cost, A, g, scaled gradient) at x, A and g as numpy (meaningless where not ok)."""
+    r, ok, A, g = linearize(x)
+    cost = 0.5 * float(jnp.sum(r * r))
+    A, g = np.asarray(A), np.asarray(g)
+    return ok, cost, A, g, scaled_gradient(A, g, cost)
+
+
 def levenberg_marquardt(
     residual: Callable,
     linearize: Callable,
@@ -155,99 +235,137 @@ def levenberg_marquardt(
     """
     t_start = time.perf_counter()
     x = np.asarray(x0, dtype=np.float64)
-    r, ok, A, g = linearize(x)
-    n_eval = n_jac = 1
-    history = []
+    ok, cost, A, g, sg = _lm_point(linearize, x)
+    n_eval, n_jac, history, it = 1, 1, [], 0
     if not ok:
         return OptimizeResult(x, math.inf, math.inf, math.inf, 0, n_eval, n_jac, False, 3,
                               "the simulation fails at the starting point", (),
                               time.perf_counter() - t_start)
-    cost = 0.5 * float(jnp.sum(r * r))
-    A, g = np.asarray(A), np.asarray(g)
-    mu = tau  # relative to D = diag(J^T J), which carries each parameter's scale
-    nu = 2.0
+    mu, nu = tau, 2.0  # mu relative to D = diag(J^T J), which carries each parameter's scale
     d_scale = np.diag(A).copy()
-    status, message = 1, f"maximum number of iterations ({max_iterations}) reached"
-    it = 0
-    sg = scaled_gradient(A, g, cost)
     if progress:
-        progress(f"  LM iter   0: cost {cost:.8g}  |grad| {np.max(np.abs(g)):.3e}  "
-                 f"scaled grad {sg:.2e}")
-    if sg <= gtol:
-        status, message = 0, f"converged: scaled gradient {sg:.2e} <= gtol {gtol:g}"
-    else:
-        while it < max_iterations:
-            if time.perf_counter() - t_start > time_limit:
-                status, message = 1, f"time limit ({time_limit:g} s) reached"
-                break
-            it += 1
-            accepted = False
-            rejected = 0
-            while True:
-                h, predicted = _damped_step(jnp.asarray(A), jnp.asarray(g), mu,
-                                            jnp.asarray(d_scale))
-                h = np.asarray(h)
-                predicted = float(predicted)
-                hnorm = float(np.linalg.norm(h))
-                if hnorm <= xtol * (float(np.linalg.norm(x)) + xtol):
-                    status, message = 0, f"converged: step {hnorm:.2e} below xtol"
-                    break
-                x_new = x + h
-                r_new, ok_new = residual(x_new)
-                n_eval += 1
-                cost_new = 0.5 * float(jnp.sum(r_new * r_new)) if ok_new else math.inf
-                rho = (cost - cost_new) / predicted if predicted > 0 and ok_new else -1.0
-                if ok_new and math.isfinite(cost_new) and rho > 0:
-                    accepted = True
-                    mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-                    nu = 2.0
-                    break
-                rejected += 1
-                mu *= nu
-                nu *= 2.0
-                if mu > 1e16 or rejected > 30:
-                    status, message = 2, "damping grew without a cost decrease (no progress)"
-                    break
-            if not accepted:
-                if progress:
-                    progress(f"  LM stop: {message}")
-                break
-            decrease = cost - cost_new
-            x = x_new
-            r, ok, A, g = linearize(x)
-            n_jac += 1
-            A, g = np.asarray(A), np.asarray(g)
-            d_scale = np.maximum(d_scale, np.diag(A))
-            cost = 0.5 * float(jnp.sum(r * r))
-            sg = scaled_gradient(A, g, cost)
-            history.append(dict(iteration=it, cost=cost, gradient_norm=float(np.max(np.abs(g))),
-                                scaled_gradient=sg, step=hnorm, damping=mu, rejected=rejected))
+        progress(_lm_line(0, cost, g, sg))
+    stop = (0, f"converged: scaled gradient {sg:.2e} <= gtol {gtol:g}") if sg <= gtol else None
+    while stop is None and it < max_iterations:
+        if time.perf_counter() - t_start > time_limit:
+            stop = (1, f"time limit ({time_limit:g} s) reached")
+            break
+        it += 1
+        trial = _damped_trial(residual, x, A, g, cost, mu, nu, d_scale, xtol)
+        n_eval += trial.evaluations
+        mu, nu = trial.mu, trial.nu
+        if trial.x is None:
+            stop = trial.stop
             if progress:
-                progress(f"  LM iter {it:3d}: cost {cost:.8g}  |grad| {np.max(np.abs(g)):.3e}  "
-                         f"scaled grad {sg:.2e}  step {hnorm:.3e}  mu {mu:.1e}"
-                         + (f"  ({rejected} rejected)" if rejected else ""))
-            if sg <= gtol:
-                status, message = 0, f"converged: scaled gradient {sg:.2e} <= gtol {gtol:g}"
-                break
-            if decrease <= ftol * cost:
-                status, message = 0, (
-                    f"converged: relative cost decrease {decrease / cost:.1e} <= ftol"
-                )
-                break
-            if stall is not None and len(history) > stall_window:
-                fell = history[-1 - stall_window]["cost"] - cost
-                if fell < stall:
-                    status, message = 0, (
-                        f"converged: the cost fell by {fell:.2g} (< {stall:g}) over the last "
-                        f"{stall_window} iterations"
-                    )
-                    break
-            if hnorm <= xtol * (float(np.linalg.norm(x)) + xtol):
-                status, message = 0, f"converged: step {hnorm:.2e} below xtol"
-                break
+                progress(f"  LM stop: {stop[1]}")
+            break
+        decrease, x = cost - trial.cost, trial.x
+        ok, cost, A, g, sg = _lm_point(linearize, x)
+        n_jac += 1
+        d_scale = np.maximum(d_scale, np.diag(A))
+        history.append(dict(iteration=it, cost=cost, gradient_norm=float(np.max(np.abs(g))),
+                            scaled_gradient=sg, step=trial.step, damping=mu,
+                            rejected=trial.rejected))
+        if progress:
+            progress(_lm_line(it, cost, g, sg, trial))
+        stop = _lm_converged(sg, decrease, cost, trial.step, x, history, gtol=gtol, ftol=ftol,
+                             xtol=xtol, stall=stall, stall_window=stall_window)
+    status, message = stop or (1, f"maximum number of iterations ({max_iterations}) reached")
     gn = float(np.max(np.abs(g))) if g.size else 0.0
     return OptimizeResult(x, cost, gn, sg, it, n_eval, n_jac, status == 0, status, message,
                           tuple(history), time.perf_counter() - t_start)
+
+
+class _BFGSHost:
+    """The host side of :func:`bfgs`: evaluates ``value_and_grad`` at y = d * z, records every
+    evaluation (the best point, its scaled gradient, the history) and reports progress."""
+
+    def __init__(self, value_and_grad, d, scale, gtol, progress):
+        self.value_and_grad, self.d, self.scale = value_and_grad, d, scale
+        self.gtol, self.progress = gtol, progress
+        self.n = 0
+        self.last_x = None
+        self.best, self.best_z, self.best_sg = math.inf, None, math.nan
+        self.evals = []  # (z, scaled gradient) per finite evaluation
+        self.done = None  # the point whose scaled gradient met gtol
+        self.history = []
+
+    def __call__(self, y):
+        n = self.d.size
+        z = np.asarray(y, dtype=np.float64) / self.d
+        cost, grad, ok, info = self.value_and_grad(z)
+        self.n += 1
+        step = 0.0 if self.last_x is None else float(np.linalg.norm(z - self.last_x))
+        self.last_x = z
+        if not ok or not math.isfinite(cost) or not np.all(np.isfinite(grad)):
+            if self.progress:
+                self.progress(
+                    f"  BFGS eval {self.n:4d}: simulation failed (cost inf), step {step:.3e}"
+                )
+            self.history.append(dict(evaluation=self.n, cost=math.inf, step=step))
+            return np.asarray(math.inf), np.zeros(n)
+        sg = scaled_gradient(info["A"], grad, cost) if "A" in info else math.nan
+        gnorm = float(np.max(np.abs(grad)))
+        best = cost <= self.best
+        mark = " *" if best else ""
+        if best:
+            self.best, self.best_z, self.best_sg = cost, z, sg
+        self.evals.append((z, sg))
+        self.history.append(dict(evaluation=self.n, cost=cost, gradient_norm=gnorm,
+                                 scaled_gradient=sg, step=step))
+        if self.progress:
+            self.progress(f"  BFGS eval {self.n:4d}: cost {cost:.8g}  |grad| {gnorm:.3e}  "
+                          f"scaled grad {sg:.2e}  step {step:.3e}{mark}")
+        if best and sg <= self.gtol:
+            self.done = z
+            return np.asarray(cost / self.scale), np.zeros(n)  # jax's |g| < its gtol: stop here
+        return np.asarray(cost / self.scale), np.asarray(grad / (self.scale * self.d))
+
+
+def _jax_bfgs(host, y0, *, max_iterations, gtol, line_search_iterations):
+    """``jax.scipy.optimize.minimize(method="BFGS")`` from y0 on the host's cost: a
+    ``pure_callback`` whose ``custom_vjp`` hands back the gradient the callback computed."""
+    n = y0.size
+    shapes = (jax.ShapeDtypeStruct((), jnp.float64), jax.ShapeDtypeStruct((n,), jnp.float64))
+
+    @jax.custom_vjp
+    def objective(z):
+        return jax.pure_callback(host, shapes, z)[0]
+
+    def fwd(z):
+        f, g = jax.pure_callback(host, shapes, z)
+        return f, g
+
+    def bwd(g, ct):
+        return (ct * g,)
+
+    objective.defvjp(fwd, bwd)
+
+    @jax.jit
+    def run(z0):
+        return jax.scipy.optimize.minimize(
+            objective, z0, method="BFGS",
+            options=dict(maxiter=max_iterations, gtol=gtol,
+                         line_search_maxiter=line_search_iterations),
+        )
+
+    return run(y0)
+
+
+def _bfgs_verdict(status_raw, f_final, sg, done, gtol, accept_scaled):
+    """(status, converged, message) of :class:`OptimizeResult` from jax's status code."""
+    if not math.isfinite(f_final):
+        return 3, False, "the simulation fails at the starting point"
+    if status_raw == 0 and done is not None:
+        return 0, True, f"converged: scaled gradient {sg:.2e} <= gtol {gtol:g}"
+    if status_raw == 0:
+        return 0, True, BFGS_STATUS[0]
+    if status_raw == 1:
+        return 1, False, BFGS_STATUS[1]
+    text = BFGS_STATUS.get(status_raw, f"status {status_raw}")
+    if sg <= max(accept_scaled, gtol):
+        return 0, True, f"converged: {text}, at scaled gradient {sg:.2e} <= {accept_scaled:g}"
+    return 2, False, f"stopped: {text} (scaled gradient {sg:.2e})"
 
 
 def bfgs(
@@ -296,106 +414,25 @@ def bfgs(
     d = np.ones(n) if precondition is None else np.asarray(precondition, np.float64).reshape(n)
     if not np.all(d > 0):
         raise ValueError("precondition must be positive")
-    state = dict(n=0, last_x=None, best=math.inf, best_z=None, best_sg=math.nan, evals=[],
-                 done=None)
-    hist = []
-
-    def host(y):
-        z = np.asarray(y, dtype=np.float64) / d
-        cost, grad, ok, info = value_and_grad(z)
-        state["n"] += 1
-        step = 0.0 if state["last_x"] is None else float(np.linalg.norm(z - state["last_x"]))
-        state["last_x"] = z
-        if not ok or not math.isfinite(cost) or not np.all(np.isfinite(grad)):
-            if progress:
-                progress(
-                    f"  BFGS eval {state['n']:4d}: simulation failed (cost inf), step {step:.3e}"
-                )
-            hist.append(dict(evaluation=state["n"], cost=math.inf, step=step))
-            return np.asarray(math.inf), np.zeros(n)
-        sg = scaled_gradient(info["A"], grad, cost) if "A" in info else math.nan
-        gnorm = float(np.max(np.abs(grad)))
-        best = cost <= state["best"]
-        mark = " *" if best else ""
-        if best:
-            state["best"], state["best_z"], state["best_sg"] = cost, z, sg
-        state["evals"].append((z, sg))
-        hist.append(dict(evaluation=state["n"], cost=cost, gradient_norm=gnorm,
-                         scaled_gradient=sg, step=step))
-        if progress:
-            progress(f"  BFGS eval {state['n']:4d}: cost {cost:.8g}  |grad| {gnorm:.3e}  "
-                     f"scaled grad {sg:.2e}  step {step:.3e}{mark}")
-        if best and sg <= gtol:
-            state["done"] = z
-            return np.asarray(cost / scale), np.zeros(n)  # jax's |g| < its gtol: stop here
-        return np.asarray(cost / scale), np.asarray(grad / (scale * d))
-
-    shapes = (jax.ShapeDtypeStruct((), jnp.float64), jax.ShapeDtypeStruct((n,), jnp.float64))
-
-    @jax.custom_vjp
-    def objective(z):
-        return jax.pure_callback(host, shapes, z)[0]
-
-    def fwd(z):
-        f, g = jax.pure_callback(host, shapes, z)
-        return f, g
-
-    def bwd(g, ct):
-        return (ct * g,)
-
-    objective.defvjp(fwd, bwd)
-
-    @jax.jit
-    def run(z0):
-        return jax.scipy.optimize.minimize(
-            objective, z0, method="BFGS",
-            options=dict(maxiter=max_iterations, gtol=jax_gtol,
-                         line_search_maxiter=line_search_iterations),
-        )
-
+    host = _BFGSHost(value_and_grad, d, scale, gtol, progress)
     # Probe once whether the scaled gradient is available (it decides which test stops BFGS).
-    probe = value_and_grad(np.asarray(flat0))
-    has_A = "A" in probe[3]
-    jax_gtol = 1e-300 if has_A else gtol
-    res = run(flat0 * jnp.asarray(d))
+    has_A = "A" in value_and_grad(np.asarray(flat0))[3]
+    res = _jax_bfgs(host, flat0 * jnp.asarray(d), max_iterations=max_iterations,
+                    gtol=1e-300 if has_A else gtol, line_search_iterations=line_search_iterations)
     x = np.asarray(res.x) / d
     f_final = float(res.fun) * scale
     status_raw = int(res.status)
-    if status_raw not in (0, 1) and state["best_z"] is not None:
+    if status_raw not in (0, 1) and host.best_z is not None:
         # jax's BFGS moves its iterate even when the line search fails, to a point it may
         # never have evaluated: return the best point that was evaluated instead.
-        x, f_final = state["best_z"], state["best"]
-    nit = int(res.nit)
+        x, f_final = host.best_z, host.best
     # Re-read the final point's diagnostics from the evaluation that produced it.
-    sg = next((s for z, s in reversed(state["evals"]) if np.array_equal(z, x)), math.nan)
-    if not math.isfinite(f_final):
-        status, converged = 3, False
-        message = "the simulation fails at the starting point"
-    elif status_raw == 0 and state["done"] is not None:
-        status, converged = 0, True
-        message = f"converged: scaled gradient {sg:.2e} <= gtol {gtol:g}"
-    elif status_raw == 0:
-        status, converged, message = 0, True, BFGS_STATUS[0]
-    elif status_raw == 1:
-        status, converged, message = 1, False, BFGS_STATUS[1]
-    else:
-        text = BFGS_STATUS.get(status_raw, f"status {status_raw}")
-        if sg <= max(accept_scaled, gtol):
-            status, converged = 0, True
-            message = f"converged: {text}, at scaled gradient {sg:.2e} <= {accept_scaled:g}"
-        else:
-            status, converged, message = 2, False, f"stopped: {text} (scaled gradient {sg:.2e})"
+    sg = next((s for z, s in reversed(host.evals) if np.array_equal(z, x)), math.nan)
+    status, converged, message = _bfgs_verdict(status_raw, f_final, sg, host.done, gtol,
+                                               accept_scaled)
     return OptimizeResult(
-        unravel(jnp.asarray(x)),
-        f_final,
-        float(np.max(np.abs(np.asarray(res.jac) * d))) * scale,
-        sg,
-        nit,
-        int(res.nfev),
-        int(res.njev),
-        converged,
-        status,
-        message,
-        tuple(hist),
+        unravel(jnp.asarray(x)), f_final,
+        float(np.max(np.abs(np.asarray(res.jac) * d))) * scale, sg, int(res.nit),
+        int(res.nfev), int(res.njev), converged, status, message, tuple(host.history),
         time.perf_counter() - t_start,
     )

@@ -1,0 +1,80 @@
+"""The optimisers (identification.optimize) on small known problems, no simulator:
+Levenberg-Marquardt on Rosenbrock and next to a region where the model fails, BFGS through its
+host-callback adapter on a pytree."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from identification.optimize import bfgs, levenberg_marquardt
+
+
+def _rosenbrock_residual(z):
+    z = jnp.asarray(z)
+    return jnp.stack([10.0 * (z[1] - z[0] ** 2), 1.0 - z[0]])
+
+
+def _lin(res):
+    jac = jax.jit(jax.jacfwd(res))
+
+    def linearize(z):
+        r = res(z)
+        J = jac(jnp.asarray(z))
+        return r, True, J.T @ J, J.T @ r
+
+    return linearize
+
+
+def test_lm_solves_rosenbrock():
+    out = levenberg_marquardt(lambda z: (_rosenbrock_residual(z), True), _lin(_rosenbrock_residual),
+                              np.array([-1.2, 1.0]), progress=None)
+    assert out.converged and out.status == 0
+    np.testing.assert_allclose(out.x, [1.0, 1.0], atol=1e-8)
+
+
+def test_lm_rejects_failed_simulations_without_nan():
+    """Where the 'simulation' fails (ok False) the step is rejected and damped, never taken."""
+    target = 1.9  # the minimum is next to the region z > 2 where the model fails
+
+    def residual(z):
+        z = np.asarray(z)
+        ok = bool(z[0] < 2.0)
+        r = (
+            jnp.asarray([z[0] - target, 0.1 * (z[0] - target) ** 2])
+            if ok
+            else jnp.asarray([jnp.nan, jnp.nan])
+        )
+        return r, ok
+
+    def linearize(z):
+        r, ok = residual(z)
+        J = jnp.asarray([[1.0], [0.2 * (z[0] - target)]])
+        return r, ok, J.T @ J * 1e-4, J.T @ r  # a poor curvature model: first step overshoots
+
+    out = levenberg_marquardt(residual, linearize, np.array([0.0]), progress=None)
+    assert out.converged and np.all(np.isfinite(out.x))
+    assert out.x[0] == pytest.approx(target, abs=1e-6)
+    assert any(h["rejected"] for h in out.history)
+
+
+def test_bfgs_adapter_on_a_pytree_and_a_failing_region():
+    """BFGS (jax.scipy) through the host-callback adapter: pytree start, +inf where the model
+    fails (the line search must shrink the step, not produce NaN)."""
+    calls = []
+
+    def vg(z):
+        calls.append(z)
+        a, b = z
+        if a > 3.0:  # fails
+            return math.inf, np.zeros(2), False, {}
+        cost = 0.5 * ((a - 2.5) ** 2 + 4 * (b + 1.0) ** 2)
+        return cost, np.array([a - 2.5, 4 * (b + 1.0)]), True, {"A": np.diag([1.0, 4.0])}
+
+    out = bfgs(vg, {"a": jnp.asarray(0.0), "b": jnp.asarray(0.0)}, progress=None)
+    assert out.converged, out.message
+    assert float(out.x["a"]) == pytest.approx(2.5, abs=1e-6)
+    assert float(out.x["b"]) == pytest.approx(-1.0, abs=1e-6)
+    assert all(np.all(np.isfinite(c)) for c in calls)
