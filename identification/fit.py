@@ -22,13 +22,14 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
 from auvjax.vehicle import Vehicle, get_value
 from identification.logs import Log
-from identification.objective import FitSetupError, FitProblem, Settings
+from identification.objective import FitProblem, FitSetupError, Settings
 from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import ParameterSpace
 from identification.statistics import ParameterEstimate, correlation, covariance, judge
@@ -406,30 +407,14 @@ def _normal_quantile(p: float) -> float:
     return 0.5 * (lo + hi)
 
 
-def fit(
-    vehicle: Vehicle,
-    logs: Sequence[Log],
-    free,
-    *,
-    tie=None,
-    bounds: Mapping[str, tuple] | None = None,
-    transforms: Mapping[str, str] | None = None,
-    noise: Mapping[str, float] | None = None,
-    optimizer: str = "lm",
-    settings: Settings | None = None,
-    max_iterations: int = 500,
-    time_limit: float = 1800.0,
-    noise_rounds: int = 3,
-    rse_threshold: float = 0.02,
-    corr_threshold: float = 0.95,
-    gradient: str = "forward",
-    start: Mapping[str, float] | None = None,
-    continuation: bool = True,
-    global_starts: int = 24,
-    seed: int = 0,
-    reuse: FitProblem | None = None,
-    progress: Callable | None = print,
-) -> FitResult:
+def fit(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
+        bounds: Mapping[str, tuple] | None = None, transforms: Mapping[str, str] | None = None,
+        noise: Mapping[str, float] | None = None, optimizer: str = "lm",
+        settings: Settings | None = None, max_iterations: int = 500, time_limit: float = 1800.0,
+        noise_rounds: int = 3, rse_threshold: float = 0.02, corr_threshold: float = 0.95,
+        gradient: str = "forward", start: Mapping[str, float] | None = None,
+        continuation: bool = True, global_starts: int = 24, seed: int = 0,
+        reuse: FitProblem | None = None, progress: Callable | None = print) -> FitResult:
     """Fit free vehicle parameters to logs.
 
     The strategy, each stage only when the one before has not reached the data's noise:
@@ -474,22 +459,41 @@ def fit(
     """
     t_start = time.perf_counter()
     say = progress or (lambda s: None)
+    _check_choices(optimizer, gradient)
+    settings = settings or Settings()
+    space = ParameterSpace(vehicle, free, tie=tie, bounds=bounds, transforms=transforms)
+    notes = list(space.notes) + [f"{log.name}: {n}" for log in logs for n in log.notes]
+    problem = FitProblem(vehicle, list(logs), space, settings, compile_from=reuse)
+    t_compile = time.perf_counter()
+    problem.initialise_segments()  # (compiles the linearisation, when it has work to do)
+    noise_est = _initial_noise(problem, logs, noise)
+    _announce(problem, logs, settings, optimizer, say)
+    z = _starting_point(problem, start)
+    compile_time = _first_linearisation(problem, noise_est.sigma, z, t_compile, say)
+    stages = _Stages(problem, say, optimizer=optimizer, max_iterations=max_iterations,
+                     deadline=t_start + time_limit, gradient=gradient,
+                     horizons=_horizons(logs) if continuation else [],
+                     global_starts=global_starts, seed=seed, noise_n=noise_est.n)
+    rounds, z = _noise_rounds(stages, z, noise_est, noise_rounds)
+    stats = _statistics(problem, z, noise_est)
+    verdicts = _verdicts(problem, stats, rounds[-1], rse_threshold, corr_threshold)
+    for w in verdicts.warnings:
+        say("  warning: " + w)
+    return _fit_result(vehicle, problem, z, stats, verdicts, rounds, noise_est, t_start,
+                       optimizer=optimizer, compile_time_s=compile_time, notes=notes,
+                       rse_threshold=rse_threshold, corr_threshold=corr_threshold)
+
+
+def _check_choices(optimizer: str, gradient: str) -> None:
     if optimizer not in OPTIMIZERS:
         raise FitSetupError(f"optimizer {optimizer!r}: expected one of {', '.join(OPTIMIZERS)}")
     if gradient not in ("forward", "reverse"):
         raise FitSetupError(f"gradient {gradient!r}: expected 'forward' or 'reverse'")
-    settings = settings or Settings()
-    space = ParameterSpace(vehicle, free, tie=tie, bounds=bounds, transforms=transforms)
-    notes = list(space.notes)
-    for log in logs:
-        notes += [f"{log.name}: {n}" for n in log.notes]
-    problem = FitProblem(vehicle, list(logs), space, settings, compile_from=reuse)
-    t_compile = time.perf_counter()
-    problem.initialise_segments()  # (compiles the linearisation, when it has work to do)
-    channels = problem.channel_names
-    sigma, estimated, from_data, noise_n = _initial_noise(problem, logs, noise)
-    P, E, M = space.n, problem.size - space.n, problem.n_measurements
-    _announce(problem, logs, settings, optimizer, say)
+
+
+def _starting_point(problem: FitProblem, start: Mapping[str, float] | None) -> np.ndarray:
+    """The problem's starting vector, its parameters overridden by ``start`` (by name)."""
+    space = problem.space
     z = problem.z0()
     if start:
         unknown = [k for k in start if k not in space.names]
@@ -497,7 +501,13 @@ def fit(
             raise FitSetupError(
                 f"start {unknown[0]!r}: not a free parameter ({', '.join(space.names)})"
             )
-        z[:P] = space.theta_of(start)
+        z[: space.n] = space.theta_of(start)
+    return z
+
+
+def _first_linearisation(problem, sigma, z, t_compile, say) -> float:
+    """Compile and linearise at the start; the seconds since ``t_compile``. A start that does
+    not simulate is a :class:`FitSetupError`."""
     first = _Evaluator(problem, problem.weights(sigma)).evaluate(z)
     first[0].block_until_ready()
     compile_time = time.perf_counter() - t_compile
@@ -507,34 +517,59 @@ def fit(
             "the simulation of the logs fails at the starting parameters (non-finite state or "
             "Euler singularity); start closer or bound the parameters"
         )
+    return compile_time
 
-    horizons = _horizons(logs) if continuation else []
-    deadline = t_start + time_limit
 
-    centre = space.theta0()  # the vehicle file's values, whatever the start
+class _Stages:
+    """The fit's stages at given options: the local fit (continuation, then the whole logs),
+    the check of a result against the noise, the global stage."""
 
-    def fit_one(z_start, sig):
-        return _local_fit(problem, sig, z_start, say, optimizer=optimizer,
-                          max_iterations=max_iterations,
-                          time_limit=max(deadline - time.perf_counter(), 1.0),
-                          gradient=gradient, horizons=horizons,
-                          centre=centre if optimizer == "lm" else None)
+    def __init__(self, problem, say, *, optimizer, max_iterations, deadline, gradient, horizons,
+                 global_starts, seed, noise_n):
+        self.problem, self.say, self.optimizer = problem, say, optimizer
+        self.max_iterations, self.deadline, self.gradient = max_iterations, deadline, gradient
+        self.horizons, self.global_starts, self.seed = horizons, global_starts, seed
+        self.noise_n = noise_n
+        self.centre = problem.space.theta0()  # the vehicle file's values, whatever the start
 
-    def at_noise(res, sig):
-        aux = problem.linearize(res.x, problem.weights(sig))[4]
-        return all(c.ok for c in channel_checks(problem, aux, sig, noise_n))
+    def local(self, z_start, sigma) -> OptimizeResult:
+        return _local_fit(self.problem, sigma, z_start, self.say, optimizer=self.optimizer,
+                          max_iterations=self.max_iterations,
+                          time_limit=max(self.deadline - time.perf_counter(), 1.0),
+                          gradient=self.gradient, horizons=self.horizons,
+                          centre=self.centre if self.optimizer == "lm" else None)
 
-    rounds: list[OptimizeResult] = []
-    unseen = [c for c in channels if estimated[c] and c not in from_data]
-    for rnd in range(max(1, noise_rounds)):
-        res = fit_one(z, sigma)
-        if optimizer == "lm" and global_starts and res.status != 3 and not (
-            res.converged and at_noise(res, sigma)
+    def at_noise(self, res, sigma) -> bool:
+        """Every channel of every log fitted to its noise at ``res.x``."""
+        aux = self.problem.linearize(res.x, self.problem.weights(sigma))[4]
+        return all(c.ok for c in channel_checks(self.problem, aux, sigma, self.noise_n))
+
+    def fit(self, z, sigma) -> OptimizeResult:
+        """The local fit from z, then the global stage where it has not reached the noise."""
+        res = self.local(z, sigma)
+        if self.optimizer == "lm" and self.global_starts and res.status != 3 and not (
+            res.converged and self.at_noise(res, sigma)
         ):
-            say("  the fit has not reached the noise of the data: trying other starts")
-            res = _multistart(problem, sigma, res, say, n_starts=global_starts, seed=seed,
-                              horizon=(horizons or [max(lg.duration for lg in logs)])[0],
-                              spread=math.log(3.0), fit_one=lambda zz: fit_one(zz, sigma))
+            self.say("  the fit has not reached the noise of the data: trying other starts")
+            logs = self.problem.logs
+            res = _multistart(self.problem, sigma, res, self.say, n_starts=self.global_starts,
+                              seed=self.seed,
+                              horizon=(self.horizons or [max(lg.duration for lg in logs)])[0],
+                              spread=math.log(3.0), fit_one=lambda zz: self.local(zz, sigma))
+        return res
+
+
+def _noise_rounds(stages: _Stages, z, noise_est, noise_rounds: int):
+    """(rounds, z): fits, each followed, for the channels whose data show no noise, by noise
+    stds re-estimated from its residuals (``noise_est.sigma`` updated), until they settle
+    (within 25%), a fit does not converge, or ``noise_rounds`` fits."""
+    problem, logs, sigma = stages.problem, stages.problem.logs, noise_est.sigma
+    M = problem.n_measurements
+    unseen = [c for c in problem.channel_names
+              if noise_est.estimated[c] and c not in noise_est.from_data]
+    rounds: list[OptimizeResult] = []
+    for rnd in range(max(1, noise_rounds)):
+        res = stages.fit(z, sigma)
         rounds.append(res)
         z = np.asarray(res.x, dtype=np.float64)
         if not unseen or not res.converged or rnd == noise_rounds - 1:
@@ -543,16 +578,39 @@ def fit(
         new = {c: _residual_std(resid[c], problem.size, M, logs, c) for c in unseen}
         if max(abs(math.log(new[c] / sigma[c])) for c in unseen) < math.log(1.25):
             break
-        say(f"  noise of {', '.join(unseen)} (the data show none) re-estimated from the "
-            "residuals; refitting")
+        stages.say(f"  noise of {', '.join(unseen)} (the data show none) re-estimated from the "
+                   "residuals; refitting")
         sigma.update(new)
+    return rounds, z
 
-    last = rounds[-1]
-    weights = problem.weights(sigma)
-    r, ok, A, g, aux = problem.linearize(z, weights)
-    checks = channel_checks(problem, aux, sigma, noise_n)
+
+class _Statistics(NamedTuple):
+    """The statistics at the optimum (:func:`_statistics`)."""
+
+    cost: float
+    residual_variance: float  # s^2 = 2 cost / (M - P)
+    covariance: np.ndarray  # in the optimiser's variables
+    values: np.ndarray  # physical values of the parameters
+    std_errors: np.ndarray  # of the parameters and state entries, physical units
+    state_values: np.ndarray
+    state_std_errors: np.ndarray
+    correlation: np.ndarray
+    corr_names: list
+    checks: list  # ChannelCheck per log and channel
+    from_residuals: dict  # channel -> std of the residuals
+    aux: list  # the final evaluation's aux
+
+
+def _statistics(problem: FitProblem, z, noise_est) -> _Statistics:
+    """Covariance (widened by the residual variance, never narrowed), standard errors,
+    correlation over parameters and free initial states, and the channel checks, at z."""
+    sigma, logs, space = noise_est.sigma, problem.logs, problem.space
+    P, E, M = space.n, problem.size - space.n, problem.n_measurements
+    r, ok, A, g, aux = problem.linearize(z, problem.weights(sigma))
+    checks = channel_checks(problem, aux, sigma, noise_est.n)
     resid = _raw_residuals(problem, aux)
-    from_residuals = {c: _residual_std(resid[c], problem.size, M, logs, c) for c in channels}
+    from_residuals = {c: _residual_std(resid[c], problem.size, M, logs, c)
+                      for c in problem.channel_names}
     cost = 0.5 * float(jnp.sum(r * r))
     s2 = 2.0 * cost / max(M - problem.size, 1)
     # The noise is known (given or seen in the data): the covariance is (J^T J)^-1, widened
@@ -563,7 +621,6 @@ def fit(
     values = np.asarray(space.values(jnp.asarray(theta)))
     se_theta = np.sqrt(np.diag(cov))
     se = np.abs(np.concatenate([dpdth, np.ones(E)])) * se_theta
-    state_vals = problem.state_values(z)
     state_scales = np.asarray([problem.groups[gi].model.scales[problem.groups[gi].free_el[f]]
                                for gi, _, f in problem.state_entries])
     se_states = se_theta[P:] * state_scales if E else np.zeros(0)
@@ -572,28 +629,50 @@ def fit(
                              if problem.groups[gi].src_first[s]]
     corr = correlation(cov[np.ix_(keep, keep)])
     corr_names = space.names + [problem.state_entry_name(i - P) for i in keep[P:]]
+    return _Statistics(cost, s2, cov, values, se, problem.state_values(z), se_states, corr,
+                       corr_names, checks, from_residuals, aux)
 
+
+class _Verdicts(NamedTuple):
+    """Estimates with their identifiability, the state estimates, warnings and the message."""
+
+    estimates: list
+    states: list
+    warnings: list
+    message: str
+    converged: bool
+
+
+def _verdicts(problem, stats: _Statistics, last: OptimizeResult, rse_threshold,
+              corr_threshold) -> _Verdicts:
+    """Identifiability verdicts (only for a converged fit), misfit warnings and the message
+    (with advice when the fit did not converge)."""
+    space = problem.space
     converged = bool(last.converged)
     estimates, warnings = [], []
     not_judged = () if converged else (
         "not judged: the fit did not converge, so these statistics are not those of the "
         "optimum",)
     for i, prm in enumerate(space.params):
-        est = judge(prm, values[i], se[i], corr, i, corr_names, rse_threshold, corr_threshold,
-                     reasons=not_judged)
+        est = judge(prm, stats.values[i], stats.std_errors[i], stats.correlation, i,
+                    stats.corr_names, rse_threshold, corr_threshold, reasons=not_judged)
         estimates.append(est)
         if est.reasons and converged:
             warnings.append(f"not identifiable: {prm.name}: " + "; ".join(est.reasons))
-    states = [StateEstimate(problem.state_entry_name(i), float(state_vals[i]),
-                            float(_state_initial(problem, i)), float(se_states[i]))
-              for i in range(E)]
-    warnings += _misfit_warnings(checks)
+    states = [StateEstimate(problem.state_entry_name(i), float(stats.state_values[i]),
+                            float(_state_initial(problem, i)), float(stats.state_std_errors[i]))
+              for i in range(problem.size - space.n)]
+    warnings += _misfit_warnings(stats.checks)
     message = last.message
     if not converged:
-        message += "; " + _advice(last, checks)
+        message += "; " + _advice(last, stats.checks)
         warnings.insert(0, "NOT converged: " + message)
+    return _Verdicts(estimates, states, warnings, message, converged)
 
-    preds = _predictions(problem, aux)
+
+def _channel_fits(preds: dict, sigma: Mapping[str, float]):
+    """(per_log, pooled): :func:`fit_quality` per log and channel, and per channel over all
+    logs."""
     per_log, pooled = {}, {}
     for log_name, chans in preds.items():
         per_log[log_name] = {}
@@ -604,49 +683,43 @@ def fit(
             pooled[c][1].append(p["yhat"])
     channel_fits = {c: fit_quality(np.concatenate(a), np.concatenate(b), sigma[c])
                     for c, (a, b) in pooled.items()}
-    fitted = space.apply(vehicle, jnp.asarray(theta))
-    for w in warnings:
-        say("  warning: " + w)
+    return per_log, channel_fits
+
+
+def _fit_result(vehicle, problem, z, stats: _Statistics, verdicts: _Verdicts, rounds,
+                noise_est, t_start, **fields) -> FitResult:
+    """The :class:`FitResult` of the stages' outputs (``fields``: the rest, by name), its wall
+    time counted from ``t_start``."""
+    preds = _predictions(problem, stats.aux)
+    per_log, channel_fits = _channel_fits(preds, noise_est.sigma)
+    fitted = problem.space.apply(vehicle, jnp.asarray(z[: problem.n_params]))
     return FitResult(
-        vehicle=_concrete(fitted),
-        start_vehicle=vehicle,
-        space=space,
-        problem=problem,
-        z=z,
-        estimates=estimates,
-        states=states,
-        correlation=corr,
-        corr_names=corr_names,
-        covariance_theta=cov,
-        channels=channel_fits,
-        per_log=per_log,
-        noise=sigma,
-        noise_estimated=estimated,
-        noise_from_data={c: v for c, v in from_data.items() if v is not None},
-        noise_from_residuals=from_residuals,
-        residual_variance=s2,
-        rounds=rounds,
-        optimizer=optimizer,
-        cost=cost,
-        iterations=sum(r.iterations for r in rounds),
-        converged=converged,
-        message=message,
-        wall_time_s=time.perf_counter() - t_start,
-        compile_time_s=compile_time,
-        warnings=warnings,
-        notes=notes,
-        predictions=preds,
-        settings=problem.settings,
-        rse_threshold=rse_threshold,
-        corr_threshold=corr_threshold,
-        checks=checks,
+        vehicle=_concrete(fitted), start_vehicle=vehicle, space=problem.space, problem=problem,
+        z=z, estimates=verdicts.estimates, states=verdicts.states,
+        correlation=stats.correlation, corr_names=stats.corr_names,
+        covariance_theta=stats.covariance, channels=channel_fits, per_log=per_log,
+        noise=noise_est.sigma, noise_estimated=noise_est.estimated,
+        noise_from_data={c: v for c, v in noise_est.from_data.items() if v is not None},
+        noise_from_residuals=stats.from_residuals, residual_variance=stats.residual_variance,
+        rounds=rounds, cost=stats.cost, iterations=sum(r.iterations for r in rounds),
+        converged=verdicts.converged, message=verdicts.message, warnings=verdicts.warnings,
+        predictions=preds, settings=problem.settings, checks=stats.checks,
+        wall_time_s=time.perf_counter() - t_start, **fields,
     )
 
 
-def _initial_noise(problem, logs, noise):
-    """(sigma, estimated, from_data, noise_n): the noise std per channel, given or from the
-    data (third differences), whether it was estimated, the data's estimate, and how many
-    third differences it rests on."""
+class _NoiseEstimate(NamedTuple):
+    """The noise std per channel and where it came from (:func:`_initial_noise`)."""
+
+    sigma: dict  # channel -> std used in the weights
+    estimated: dict  # channel -> bool: not given
+    from_data: dict  # channel -> std from the data's third differences
+    n: dict  # channel -> how many third differences that rests on
+
+
+def _initial_noise(problem, logs, noise) -> _NoiseEstimate:
+    """The noise std per channel, given or from the data (third differences), whether it was
+    estimated, the data's estimate, and how many third differences it rests on."""
     channels = problem.channel_names
     given = _given_noise(noise, channels)
     from_data, noise_n = {}, {}
@@ -662,7 +735,7 @@ def _initial_noise(problem, logs, noise):
         if c in given:
             noise_n.pop(c, None)
     estimated = {c: c not in given for c in channels}
-    return sigma, estimated, from_data, noise_n
+    return _NoiseEstimate(sigma, estimated, from_data, noise_n)
 
 
 def _residual_std(e, size, M, logs, c) -> float:
