@@ -38,8 +38,10 @@ from these pieces; the full Jacobian is only formed on request (tests, small pro
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -124,15 +126,19 @@ class Settings:
 
 
 def _state_scales(names: list[str]) -> np.ndarray:
+    """:data:`STATE_SCALES` of the elements of these names (``auvjax.state.names``)."""
+    body = st.names(0)
+    part = {}
+    for key, sl in (("vel", st.VEL), ("rates", st.RATES), ("pos", st.POS), ("angles", st.ANGLES)):
+        part.update(dict.fromkeys(body[sl], STATE_SCALES[key]))
     out = []
-    for i, name in enumerate(names):
+    for name in names:
         if name.startswith("Omega"):
             out.append(STATE_SCALES["Omega"])
         elif name.startswith("Ua"):
             out.append(STATE_SCALES["Ua"])
         else:
-            group = ("vel", "rates", "pos", "angles")[i // 3]
-            out.append(STATE_SCALES[group])
+            out.append(part[name])
     return np.asarray(out, dtype=np.float64)
 
 
@@ -345,17 +351,36 @@ def _lagrange_rows(x: np.ndarray, nodes: np.ndarray) -> np.ndarray:
     return w
 
 
-@dataclass
+# Field names of a Group: its static layout (sizes, flags, the model) and its arrays.
+_GROUP_STATIC = ("model", "logs", "channels", "k", "L", "n_kept", "free_el", "src_measured")
+_GROUP_ARRAYS = (
+    "reset", "src", "valid", "piece_log", "piece_t0", "u_full", "u_half",
+    "row_ch", "row_idx", "row_w", "row_y", "row_valid", "row_t",
+    "x0_base", "src_free", "src_log", "src_first", "src_t",
+    "pair_end_piece", "pair_a", "pair_b", "col",
+)
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=list(_GROUP_ARRAYS),
+                   meta_fields=list(_GROUP_STATIC))
+@dataclass(frozen=True)
 class Group:
-    """Logs of one model kind, cut into pieces (host-side arrays; see module docstring)."""
+    """Logs of one model kind, cut into pieces (see module docstring): a pytree whose leaves
+    are the host-side (numpy) arrays, with the layout (sizes, flags, the model) static.
+
+    Shapes: n_p pieces of L steps, R rows (samples) per piece, n_src sources (initial
+    states: a log's start, or a shooting segment's), n_q continuity pairs, S state elements,
+    F free elements, n_u inputs.
+    """
 
     model: object
-    logs: list  # (global log index, Log)
-    channels: list  # channel names, the row `ch` indexes these
+    logs: tuple  # (global log index, Log)
+    channels: tuple  # channel names, the row `ch` indexes these
     k: int  # steps per kept state
     L: int  # steps per piece
     n_kept: int  # kept states per piece, L / k + 1
     free_el: tuple  # state element indices free in some source
+    src_measured: tuple  # per source: measured element names
     # pieces
     reset: np.ndarray  # (n_p,) bool
     src: np.ndarray  # (n_p,) int: the source whose state the piece descends from
@@ -377,13 +402,12 @@ class Group:
     src_log: np.ndarray  # (n_src,) int
     src_first: np.ndarray  # (n_src,) bool: a log's start (not a shooting segment)
     src_t: np.ndarray  # (n_src,) start time
-    src_measured: list  # per source: measured element names
     # continuity pairs
     pair_end_piece: np.ndarray  # (n_q,) int
     pair_a: np.ndarray  # (n_q,) source
     pair_b: np.ndarray  # (n_q,) source
-    # parameter vector columns of free state entries
-    col: np.ndarray = field(default=None)  # (n_src, F) int, -1 where not free
+    # parameter vector columns of free state entries (set by the problem)
+    col: np.ndarray | None = None  # (n_src, F) int, -1 where not free
 
     @property
     def n_pieces(self) -> int:
@@ -393,9 +417,9 @@ class Group:
     def n_rows(self) -> int:
         return int(self.row_ch.shape[1])
 
-    def data(self) -> dict:
+    def data(self) -> GroupArrays:
         """The arrays the compiled functions take (everything that is not static)."""
-        return dict(
+        return GroupArrays(
             reset=jnp.asarray(self.reset),
             src=jnp.asarray(self.src, jnp.int32),
             valid=jnp.asarray(self.valid, jnp.int32),
@@ -412,6 +436,29 @@ class Group:
             pair_b=jnp.asarray(self.pair_b, jnp.int32),
             col=jnp.asarray(self.col, jnp.int32),
         )
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class GroupArrays:
+    """A group's arrays as the compiled functions take them (device arrays, the shapes of
+    :class:`Group`'s fields of the same names; indices int32)."""
+
+    reset: jax.Array
+    src: jax.Array
+    valid: jax.Array
+    u_full: jax.Array
+    u_half: jax.Array
+    row_ch: jax.Array
+    row_idx: jax.Array
+    row_w: jax.Array
+    row_y: jax.Array
+    x0_base: jax.Array
+    src_free: jax.Array
+    pair_end_piece: jax.Array
+    pair_a: jax.Array
+    pair_b: jax.Array
+    col: jax.Array
 
 
 def _gcd_all(values) -> int:
@@ -444,7 +491,7 @@ def expand_state_names(names, n_thrusters: int) -> tuple:
         if name == "all":
             out += known
         elif name == "thrusters":
-            out += known[12:]
+            out += [name for name in known if name not in st.names(0)]  # the thrusters
         elif name in STATE_GROUPS:
             out += list(STATE_GROUPS[name])
         elif name in known:
@@ -461,22 +508,24 @@ def _element_indices(model, names) -> tuple:
     return tuple(sorted({model.element_names.index(n) for n in names if n in model.element_names}))
 
 
-def _build_group(model, logs, settings: Settings) -> Group:
+class _Grid(NamedTuple):
+    """A group's time grid: states kept every k steps, pieces of L steps (n_kept states)."""
+
+    k: int
+    L: int
+    n_kept: int
+    steps: list  # per log: its steps on the grid
+
+
+def _time_grid(logs, settings: Settings, tol: float = 1e-6) -> _Grid:
+    """Stride k: the largest common divisor of every sample's step position (within
+    ``max_stride_time``) when all lie on the grid (within ``tol`` dt), else 1; piece length L:
+    a multiple of k near ``piece`` (``segment`` when shooting, at most the longest log)."""
     dt = settings.dt
-    tol = 1e-6
-    # Step positions of every sample, relative to each log's t0.
-    q_all = []
-    steps_log = []
-    for _, log in logs:
-        q_log = []
-        for c in log.channels:
-            ts, _ = log.samples(c)
-            q_log.append((ts - log.t0) / dt)
-        q = np.concatenate(q_log)
-        q_all.append(q)
-        steps_log.append(int(math.ceil(log.duration / dt - tol)))
-    aligned = all(np.all(np.abs(q - np.round(q)) <= tol) for q in q_all)
-    if aligned:
+    q_all = [np.concatenate([(log.samples(c)[0] - log.t0) / dt for c in log.channels])
+             for _, log in logs]
+    steps = [int(math.ceil(log.duration / dt - tol)) for _, log in logs]
+    if all(np.all(np.abs(q - np.round(q)) <= tol) for q in q_all):
         g = _gcd_all(np.concatenate([np.round(q) for q in q_all]).astype(np.int64))
         g = max(g, 1)
         kmax = max(1, int(math.floor(settings.max_stride_time / dt + tol)))
@@ -485,141 +534,142 @@ def _build_group(model, logs, settings: Settings) -> Group:
         k = 1
     seg = settings.segment if settings.segment is not None else settings.piece
     L = k * max(1, int(round(seg / dt / k)))
-    if settings.segment is not None and L * dt > max(log.duration for _, log in logs) + dt:
-        L = k * int(math.ceil(max(log.duration for _, log in logs) / dt / k))
-    n_kept = L // k + 1
+    longest = max(log.duration for _, log in logs)
+    if settings.segment is not None and L * dt > longest + dt:
+        L = k * int(math.ceil(longest / dt / k))
+    return _Grid(k, L, L // k + 1, steps)
+
+
+class _Piece(NamedTuple):
+    reset: bool  # starts from its source's state (not its predecessor's end)
+    src: int
+    valid: int
+    log: int
+    t0: float
+    u_full: np.ndarray
+    u_half: np.ndarray
+
+
+class _Source(NamedTuple):
+    x0: np.ndarray
+    free: np.ndarray  # (F,) bool
+    log: int
+    first: bool
+    t: float
+    measured: list
+
+
+def _cut_log(model, gi, log, n_steps, grid: _Grid, settings: Settings, free_el, free_first,
+             first_piece: int, first_src: int, tol: float = 1e-6):
+    """(pieces, sources, pairs (end piece, source a, source b)) of one log, numbered from
+    ``first_piece`` / ``first_src``: every piece's stage inputs, a source at the log's start
+    (and at every piece when shooting, tied to its predecessor by a continuity pair)."""
+    dt, L = settings.dt, grid.L
     shooting = settings.segment is not None
+    profile = model.input_profile(log)
+    pieces, sources, pairs = [], [], []
+    prev_src = None
+    for j in range(max(1, int(math.ceil(n_steps / L - tol)))):
+        t0 = log.t0 + j * L * dt
+        u_full, u_half = (np.asarray(u) for u in integrate.stage_voltages(profile, dt, L, t0))
+        starts = j == 0 or shooting
+        if starts:
+            s_id = first_src + len(sources)
+            x0, meas = model.initial_state(log, t0, settings.initial_window)
+            free = np.asarray([(e in free_first) if j == 0 else True for e in free_el], bool)
+            sources.append(_Source(x0, free, gi, j == 0, t0, meas))
+            if prev_src is not None:
+                pairs.append((first_piece + len(pieces) - 1, prev_src, s_id))
+            prev_src = s_id
+        pieces.append(_Piece(starts, prev_src, min(L, n_steps - j * L), gi, t0, u_full, u_half))
+    return pieces, sources, pairs
 
-    free_first = _element_indices(model, tuple(settings.free_initial))
-    free_el = tuple(range(model.size)) if shooting else free_first
-    F = len(free_el)
 
-    pieces = dict(reset=[], src=[], valid=[], log=[], t0=[], u_full=[], u_half=[])
-    row_chunks: list[tuple] = []
-    src = dict(x0=[], free=[], log=[], first=[], t=[], measured=[])
-    pairs = dict(end=[], a=[], b=[])
-    channels = [c for c in model.channels_available() if any(c in lg.channels for _, lg in logs)]
-    ch_index = {c: i for i, c in enumerate(channels)}
+def _sample_rows(log, c, ch, first_piece, n_p, grid: _Grid, settings: Settings,
+                 tol: float = 1e-6):
+    """(piece, channel, idx (m, 4), w (m, 4), y, t) of channel c's m samples.
 
-    for (gi, log), N in zip(logs, steps_log, strict=True):
-        n_p = max(1, int(math.ceil(N / L - tol)))
-        profile = model.input_profile(log)
-        first_piece = len(pieces["reset"])
-        prev_src = None
-        for j in range(n_p):
-            t0 = log.t0 + j * L * dt
-            u_full, u_half = _stage(profile, dt, L, t0)
-            starts = j == 0 or shooting
-            if starts:
-                s_id = len(src["x0"])
-                x0, meas = model.initial_state(log, t0, settings.initial_window)
-                src["x0"].append(x0)
-                src["measured"].append(meas)
-                mask = np.zeros(F, bool)
-                for fi, e in enumerate(free_el):
-                    mask[fi] = (e in free_first) if j == 0 else True
-                src["free"].append(mask)
-                src["log"].append(gi)
-                src["first"].append(j == 0)
-                src["t"].append(t0)
-                if prev_src is not None:
-                    pairs["end"].append(len(pieces["reset"]) - 1)
-                    pairs["a"].append(prev_src)
-                    pairs["b"].append(s_id)
-                prev_src = s_id
-            pieces["reset"].append(starts)
-            pieces["src"].append(prev_src)
-            pieces["valid"].append(min(L, N - j * L))
-            pieces["log"].append(gi)
-            pieces["t0"].append(t0)
-            pieces["u_full"].append(u_full)
-            pieces["u_half"].append(u_half)
-        # Rows: each sample goes to the piece that contains it (a sample on a boundary to the
-        # later piece, where it meets that piece's start), and reads the kept states there:
-        # exactly when it lies on one, else through interpolation weights over 2 or 4 of them.
-        for c in log.channels:
-            ts, ys = log.samples(c)
-            q = (ts - log.t0) / dt
-            j = np.minimum(np.floor(q / L + tol).astype(np.int64), n_p - 1)
-            xloc = (q - j * L) / k  # position in kept-state units
-            near = np.round(xloc)
-            exact = np.abs(xloc - near) <= tol / k
-            idx = np.zeros((q.size, 4), np.int64)
-            w = np.zeros((q.size, 4))
-            if settings.interpolation == "linear":
-                i0 = np.minimum(np.floor(xloc).astype(np.int64), n_kept - 2)
-                idx[:, :2] = np.stack([i0, i0 + 1], axis=1)
-                w[:, :2] = np.stack([i0 + 1 - xloc, xloc - i0], axis=1)
-            else:
-                i0 = np.clip(np.floor(xloc).astype(np.int64) - 1, 0, n_kept - 4)
-                idx[:] = i0[:, None] + np.arange(4)[None, :]
-                w[:] = _lagrange_rows(xloc, idx.astype(np.float64))
-            idx[exact] = 0
-            w[exact] = 0.0
-            idx[exact, 0] = np.clip(near[exact], 0, n_kept - 1).astype(np.int64)
-            w[exact, 0] = 1.0
-            row_chunks.append((first_piece + j, np.full(q.size, ch_index[c]), idx, w, ys, ts))
+    Each sample goes to the piece that contains it (a sample on a boundary to the later piece,
+    where it meets that piece's start), and reads the kept states there: exactly when it lies
+    on one, else through interpolation weights over 2 or 4 of them."""
+    k, L, n_kept = grid.k, grid.L, grid.n_kept
+    ts, ys = log.samples(c)
+    q = (ts - log.t0) / settings.dt
+    j = np.minimum(np.floor(q / L + tol).astype(np.int64), n_p - 1)
+    xloc = (q - j * L) / k  # position in kept-state units
+    near = np.round(xloc)
+    exact = np.abs(xloc - near) <= tol / k
+    idx = np.zeros((q.size, 4), np.int64)
+    w = np.zeros((q.size, 4))
+    if settings.interpolation == "linear":
+        i0 = np.minimum(np.floor(xloc).astype(np.int64), n_kept - 2)
+        idx[:, :2] = np.stack([i0, i0 + 1], axis=1)
+        w[:, :2] = np.stack([i0 + 1 - xloc, xloc - i0], axis=1)
+    else:
+        i0 = np.clip(np.floor(xloc).astype(np.int64) - 1, 0, n_kept - 4)
+        idx[:] = i0[:, None] + np.arange(4)[None, :]
+        w[:] = _lagrange_rows(xloc, idx.astype(np.float64))
+    idx[exact] = 0
+    w[exact] = 0.0
+    idx[exact, 0] = np.clip(near[exact], 0, n_kept - 1).astype(np.int64)
+    w[exact, 0] = 1.0
+    return first_piece + j, np.full(q.size, ch), idx, w, ys, ts
 
-    n_pieces = len(pieces["reset"])
+
+def _pack_rows(row_chunks, n_pieces: int) -> dict:
+    """The samples (:func:`_sample_rows`) as the row arrays of a Group, (n_p, R), each piece's
+    in order, padded (row_valid False) to the most any piece has."""
     piece_of = np.concatenate([r[0] for r in row_chunks])
     order = np.argsort(piece_of, kind="stable")
     piece_of = piece_of[order]
     counts = np.bincount(piece_of, minlength=n_pieces)
     R = max(1, int(counts.max()))
     slot = np.arange(piece_of.size) - np.repeat(np.cumsum(counts) - counts, counts)
-    cat = lambda i: np.concatenate([r[i] for r in row_chunks])[order]
-    row_ch = np.zeros((n_pieces, R), np.int64)
-    row_idx = np.zeros((n_pieces, R, 4), np.int64)
-    row_w = np.zeros((n_pieces, R, 4))
-    row_y = np.zeros((n_pieces, R))
-    row_t = np.full((n_pieces, R), np.nan)
-    row_valid = np.zeros((n_pieces, R), bool)
-    row_ch[piece_of, slot] = cat(1)
-    row_idx[piece_of, slot] = cat(2)
-    row_w[piece_of, slot] = cat(3)
-    row_y[piece_of, slot] = cat(4)
-    row_t[piece_of, slot] = cat(5)
-    row_valid[piece_of, slot] = True
-    n_src = len(src["x0"])
+    out = dict(row_ch=np.zeros((n_pieces, R), np.int64),
+               row_idx=np.zeros((n_pieces, R, 4), np.int64), row_w=np.zeros((n_pieces, R, 4)),
+               row_y=np.zeros((n_pieces, R)), row_t=np.full((n_pieces, R), np.nan))
+    for i, name in enumerate(("row_ch", "row_idx", "row_w", "row_y", "row_t"), start=1):
+        out[name][piece_of, slot] = np.concatenate([r[i] for r in row_chunks])[order]
+    out["row_valid"] = np.zeros((n_pieces, R), bool)
+    out["row_valid"][piece_of, slot] = True
+    return out
+
+
+def _build_group(model, logs, settings: Settings) -> Group:
+    """The group of ``logs`` (global index, Log) of one model: time grid, pieces, sources,
+    continuity pairs and rows (host-side layout), then their arrays."""
+    grid = _time_grid(logs, settings)
+    free_first = _element_indices(model, tuple(settings.free_initial))
+    free_el = tuple(range(model.size)) if settings.segment is not None else free_first
+    channels = tuple(c for c in model.channels_available()
+                     if any(c in lg.channels for _, lg in logs))
+    pieces, sources, pairs, row_chunks = [], [], [], []
+    for (gi, log), n_steps in zip(logs, grid.steps, strict=True):
+        p, s, q = _cut_log(model, gi, log, n_steps, grid, settings, free_el, free_first,
+                           len(pieces), len(sources))
+        row_chunks += [_sample_rows(log, c, channels.index(c), len(pieces), len(p), grid,
+                                    settings) for c in log.channels]
+        pieces, sources, pairs = pieces + p, sources + s, pairs + q
+    end, a, b = (np.asarray([pr[i] for pr in pairs], np.int64) for i in range(3))
     return Group(
-        model=model,
-        logs=list(logs),
-        channels=channels,
-        k=k,
-        L=L,
-        n_kept=n_kept,
-        free_el=free_el,
-        reset=np.asarray(pieces["reset"], bool),
-        src=np.asarray(pieces["src"], np.int64),
-        valid=np.asarray(pieces["valid"], np.int64),
-        piece_log=np.asarray(pieces["log"], np.int64),
-        piece_t0=np.asarray(pieces["t0"], np.float64),
-        u_full=np.stack(pieces["u_full"]),
-        u_half=np.stack(pieces["u_half"]),
-        row_ch=row_ch,
-        row_idx=row_idx,
-        row_w=row_w,
-        row_y=row_y,
-        row_valid=row_valid,
-        row_t=row_t,
-        x0_base=np.stack(src["x0"]),
-        src_free=np.asarray(src["free"], bool).reshape(n_src, F),
-        src_log=np.asarray(src["log"], np.int64),
-        src_first=np.asarray(src["first"], bool),
-        src_t=np.asarray(src["t"], np.float64),
-        src_measured=src["measured"],
-        pair_end_piece=np.asarray(pairs["end"], np.int64),
-        pair_a=np.asarray(pairs["a"], np.int64),
-        pair_b=np.asarray(pairs["b"], np.int64),
+        model=model, logs=tuple(logs), channels=channels, k=grid.k, L=grid.L,
+        n_kept=grid.n_kept, free_el=free_el,
+        src_measured=tuple(tuple(s.measured) for s in sources),
+        reset=np.asarray([p.reset for p in pieces], bool),
+        src=np.asarray([p.src for p in pieces], np.int64),
+        valid=np.asarray([p.valid for p in pieces], np.int64),
+        piece_log=np.asarray([p.log for p in pieces], np.int64),
+        piece_t0=np.asarray([p.t0 for p in pieces], np.float64),
+        u_full=np.stack([p.u_full for p in pieces]), u_half=np.stack([p.u_half for p in pieces]),
+        **_pack_rows(row_chunks, len(pieces)),
+        x0_base=np.stack([s.x0 for s in sources]),
+        src_free=np.asarray([s.free for s in sources], bool).reshape(len(sources),
+                                                                      len(free_el)),
+        src_log=np.asarray([s.log for s in sources], np.int64),
+        src_first=np.asarray([s.first for s in sources], bool),
+        src_t=np.asarray([s.t for s in sources], np.float64),
+        pair_end_piece=end, pair_a=a, pair_b=b,
     )
-
-
-def _stage(profile, dt: float, L: int, t0: float):
-    """Inputs at the RK4 stage times of one piece, (L + 1, n_u) and (L, n_u), numpy."""
-    i = np.arange(L + 1, dtype=np.float64)
-    tf = t0 + i * dt
-    th = t0 + (i[:-1] + 0.5) * dt
-    return np.asarray(profile.at(jnp.asarray(tf))), np.asarray(profile.at(jnp.asarray(th)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -670,24 +720,10 @@ class FitProblem:
         for i, log in enumerate(self.logs):
             model = FreeModel(vehicle) if log.mode == "free" else BenchModel(vehicle, log.thrusters)
             by_key.setdefault(model.key(), (model, []))[1].append((i, log))
-        self.groups: list[Group] = [
-            _build_group(model, members, settings) for model, members in by_key.values()
-        ]
-        # Columns of the free state entries.
-        P = space.n
-        entries = []
-        col = P
-        for gi, g in enumerate(self.groups):
-            g.col = np.full(g.src_free.shape, -1, np.int64)
-            for s in range(g.src_free.shape[0]):
-                for f in range(g.src_free.shape[1]):
-                    if g.src_free[s, f]:
-                        g.col[s, f] = col
-                        entries.append((gi, s, f))
-                        col += 1
-        self.state_entries = entries  # (group, source, free-element slot) per entry
-        self.n_params = P
-        self.size = col
+        groups = [_build_group(model, members, settings) for model, members in by_key.values()]
+        # state_entries: (group, source, free-element slot) per free state entry of z.
+        self.groups, self.state_entries, self.size = _state_columns(groups, space.n)
+        self.n_params = space.n
         self.channel_names = sorted({c for g in self.groups for c in g.channels},
                                     key=lambda c: _channel_order(c))
         self._data = [g.data() for g in self.groups]
@@ -809,9 +845,9 @@ class FitProblem:
         vehicle = self.space.apply(self.vehicle, theta)
         scales = jnp.asarray(model.scales)
         free_el = jnp.asarray(np.asarray(g.free_el, np.int64), jnp.int32)
-        X0 = d["x0_base"]
+        X0 = d.x0_base
         if len(g.free_el):
-            X0 = X0.at[:, free_el].add(d["src_free"] * scales[free_el][None, :] * xf)
+            X0 = X0.at[:, free_el].add(d.src_free * scales[free_el][None, :] * xf)
         names = g.channels
 
         def body(x_carry, p):
@@ -825,7 +861,7 @@ class FitProblem:
             ok = (status.code == 0) | (status.step > p["valid"]) | ~p["active"]
             return xs[-1], (yhat, xs[-1], ok, Y)
 
-        per_piece = {key: d[key] for key in ("reset", "src", "valid", "u_full", "u_half",
+        per_piece = {key: getattr(d, key) for key in ("reset", "src", "valid", "u_full", "u_half",
                                              "row_ch", "row_idx", "row_w")}
         per_piece["active"] = active
         _, (yhat, x_end, ok, Y) = jax.lax.scan(body, jnp.zeros(model.size, X0.dtype), per_piece)
@@ -834,12 +870,12 @@ class FitProblem:
     def _group_residual(self, gi, theta, xf, d, w, checkpoint=False):
         g = self.groups[gi]
         yhat, x_end, ok, Y, X0 = self._chain(gi, theta, xf, d, w["active"], checkpoint)
-        r_meas = _weighted(yhat - d["row_y"], w["rows"])
+        r_meas = _weighted(yhat - d.row_y, w["rows"])
         parts = [r_meas.reshape(-1)]
         if g.pair_a.size:
             sig = w["continuity"] * jnp.asarray(g.model.scales)
-            r_c = (x_end[d["pair_end_piece"]] - X0[d["pair_b"]]) / sig[None, :]
-            r_c = jnp.where(w["active"][d["pair_end_piece"]][:, None], r_c, 0.0)
+            r_c = (x_end[d.pair_end_piece] - X0[d.pair_b]) / sig[None, :]
+            r_c = jnp.where(w["active"][d.pair_end_piece][:, None], r_c, 0.0)
             parts.append(r_c.reshape(-1))
         return jnp.concatenate(parts), jnp.all(ok), (yhat, Y, x_end)
 
@@ -860,7 +896,7 @@ class FitProblem:
         P = self.n_params
 
         def outputs(th, c):
-            xf_c = xf + c[None, :] * d["src_free"] if F else xf
+            xf_c = xf + c[None, :] * d.src_free if F else xf
             yhat, x_end, ok, Y, X0 = self._chain(gi, th, xf_c, d, w["active"])
             return (yhat, x_end), (yhat, x_end, ok, X0, Y)
 
@@ -876,34 +912,34 @@ class FitProblem:
         dummy = self.size  # an extra column, dropped at the end
         blocks = []
         # Measurement rows: columns theta + this piece's source's free entries.
-        r_meas = _weighted(yhat - d["row_y"], w["rows"])
+        r_meas = _weighted(yhat - d.row_y, w["rows"])
         n_p = r_meas.shape[0]
         Jm = _weighted(dy_t, w["rows"][..., None])  # (n_p, R, P)
         cols = jnp.broadcast_to(jnp.arange(P), (n_p, P))
         if F:
             Jm = jnp.concatenate([Jm, _weighted(dy_c, w["rows"][..., None])], axis=2)
-            c_src = d["col"][d["src"]]
+            c_src = d.col[d.src]
             cols = jnp.concatenate([cols, jnp.where(c_src >= 0, c_src, dummy)], axis=1)
         blocks.append((r_meas, Jm, cols))
         # Continuity rows.
         if g.pair_a.size:
             scales = jnp.asarray(g.model.scales)
             sig = w["continuity"] * scales
-            e = d["pair_end_piece"]
+            e = d.pair_end_piece
             act = w["active"][e][:, None]
-            r_c = jnp.where(act, (x_end[e] - X0[d["pair_b"]]) / sig[None, :], 0.0)
+            r_c = jnp.where(act, (x_end[e] - X0[d.pair_b]) / sig[None, :], 0.0)
             n_q = r_c.shape[0]
             Jq = [dx_t[e] / sig[None, :, None]]
             cols_q = [jnp.broadcast_to(jnp.arange(P), (n_q, P))]
             fe = np.asarray(g.free_el)
             Jq.append(dx_c[e] / sig[None, :, None])
-            ca = d["col"][d["pair_a"]]
+            ca = d.col[d.pair_a]
             cols_q.append(jnp.where(ca >= 0, ca, dummy))
             # d x0_e / d s_f = scale_e, so d r_c,e / d s_f = -scale_e / sig_e = -1 / continuity.
             B = np.zeros((g.model.size, F))
             B[fe, np.arange(F)] = -1.0
             Jq.append(jnp.broadcast_to(jnp.asarray(B) / w["continuity"], (n_q, g.model.size, F)))
-            cb = d["col"][d["pair_b"]]
+            cb = d.col[d.pair_b]
             cols_q.append(jnp.where(cb >= 0, cb, dummy))
             Jq = jnp.where(act[..., None], jnp.concatenate(Jq, axis=2), 0.0)
             blocks.append((r_c, Jq, jnp.concatenate(cols_q, axis=1)))
@@ -1000,15 +1036,38 @@ class FitProblem:
         depth = max(int(np.max(np.bincount(g.src_log))) for g in self.groups)
         for _ in range(depth - 1):
             aux = self.linearize(z, ones)[4]
-            for g, (_, _, x_end) in zip(self.groups, aux, strict=True):
-                x_end = np.asarray(x_end)
-                for e, _a, b in zip(g.pair_end_piece, g.pair_a, g.pair_b, strict=True):
-                    log = self.logs[int(g.src_log[b])]
-                    fb = x_end[e] if np.all(np.isfinite(x_end[e])) else None
-                    g.x0_base[b], _ = g.model.initial_state(
-                        log, float(g.src_t[b]), self.settings.initial_window, fb
-                    )
+            self.groups = [self._segment_starts(g, np.asarray(x_end))
+                           for g, (_, _, x_end) in zip(self.groups, aux, strict=True)]
             self._data = [g.data() for g in self.groups]
+
+    def _segment_starts(self, g: Group, x_end) -> Group:
+        """g with every segment's start where its predecessor ended (x_end (n_p, S)),
+        overridden by measurements near its start."""
+        x0_base = g.x0_base.copy()
+        for e, _a, b in zip(g.pair_end_piece, g.pair_a, g.pair_b, strict=True):
+            log = self.logs[int(g.src_log[b])]
+            fb = x_end[e] if np.all(np.isfinite(x_end[e])) else None
+            x0_base[b], _ = g.model.initial_state(
+                log, float(g.src_t[b]), self.settings.initial_window, fb
+            )
+        return dataclasses.replace(g, x0_base=x0_base)
+
+
+def _state_columns(groups: list, P: int):
+    """(groups with their columns ``col`` set, state entries (group, source, free-element
+    slot), the parameter vector's size): free state entries get the columns after the P
+    parameters, group by group, source by source."""
+    out, entries, col = [], [], P
+    for gi, g in enumerate(groups):
+        cols = np.full(g.src_free.shape, -1, np.int64)
+        for s in range(g.src_free.shape[0]):
+            for f in range(g.src_free.shape[1]):
+                if g.src_free[s, f]:
+                    cols[s, f] = col
+                    entries.append((gi, s, f))
+                    col += 1
+        out.append(dataclasses.replace(g, col=cols))
+    return out, entries, col
 
 
 def _weighted(x, w):

@@ -47,16 +47,17 @@ def choose_fit_step(vehicle, logs: list[Log], tol=stepsize.DEFAULT_TOL, say=None
     g = sample_interval(logs)
     interval = g if 5e-3 <= g <= stepsize.DT_MAX else 0.02
     n = vehicle.n_thrusters
+    names = st.names(n)
     profiles, x0s = [], []
     for log in logs:
         prof = log.voltage_profile(n)
         profiles.append(VoltageProfile(prof.times - log.t0, prof.volts))
         x0 = np.zeros(st.size(n))
-        for i, name in enumerate(_POSE):
+        for name in _POSE:
             if name in log.channels:
                 ts, ys = log.samples(name)
                 if ys.size:
-                    x0[st.POS.start + i] = ys[0]
+                    x0[names.index(name)] = ys[0]
         x0s.append(x0)
     duration = max(log.duration for log in logs)
     n_out = max(1, math.ceil(duration / interval - 1e-9))
