@@ -61,6 +61,7 @@ __all__ = [
     "FitProblem",
     "FitSetupError",
     "Group",
+    "GroupArrays",
     "STATE_SCALES",
     "STATE_GROUPS",
     "expand_state_names",

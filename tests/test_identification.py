@@ -11,6 +11,7 @@ shared through module fixtures (``reuse=``) because compiling dominates the time
 import json
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -21,7 +22,7 @@ from auvjax.io import write_log
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import get_value
 from identification import Settings, fit, read_log, synthetic, truth_comparison
-from identification.objective import FitProblem
+from identification.objective import FitProblem, GroupArrays
 from identification.parameters import ParameterSpace
 
 DT_FREE = 5e-3
@@ -313,7 +314,8 @@ def test_samples_between_steps_are_interpolated_to_fourth_order(tmp_path, bench_
     theta = space.theta_of({p: TRUE_VALUES[p] for p in space.names})
     worst = {}
     for interp in ("cubic", "linear"):
-        prob = FitProblem(auviking, [log], space, Settings(dt=2e-3, interpolation=interp, piece=1.0))
+        prob = FitProblem(auviking, [log], space,
+                          Settings(dt=2e-3, interpolation=interp, piece=1.0))
         g = prob.groups[0]
         assert g.k == 1 and np.sum(g.row_w[g.row_valid] != 0, axis=1).max() == (
             4 if interp == "cubic" else 2)
@@ -335,6 +337,27 @@ def test_failed_simulation_gives_no_nan_and_is_reported(bench_fit):
     r, ok, _ = prob.residual(z, w)
     assert not ok
     assert np.all(np.isfinite(np.asarray(r)))
+
+
+def test_group_is_a_pytree_of_its_arrays_with_the_layout_static(bench_fit):
+    """A group's arrays are its pytree leaves (sizes, flags and the model static); a piece's
+    stage inputs are the log's inputs at t0 + i dt and t0 + (i + 1/2) dt."""
+    g = bench_fit.problem.groups[0]
+    leaves, treedef = jax.tree_util.tree_flatten(g)
+    assert leaves and all(isinstance(a, np.ndarray) for a in leaves)
+    back = jax.tree_util.tree_unflatten(treedef, leaves)
+    assert (back.k, back.L, back.channels, back.model) == (g.k, g.L, g.channels, g.model)
+    assert back.row_y is g.row_y and g.n_pieces == g.reset.size > 1
+    data = g.data()
+    assert isinstance(data, GroupArrays)
+    assert all(isinstance(a, jax.Array) for a in jax.tree_util.tree_leaves(data))
+    dt = bench_fit.problem.settings.dt
+    profile = g.logs[0][1].bench_inputs()
+    i = np.arange(g.L + 1)
+    p = 1
+    np.testing.assert_array_equal(g.u_full[p], profile.at(jnp.asarray(g.piece_t0[p] + i * dt)))
+    np.testing.assert_array_equal(
+        g.u_half[p], profile.at(jnp.asarray(g.piece_t0[p] + (i[:-1] + 0.5) * dt)))
 
 
 # --------------------------------------------------------------------------------------------
