@@ -862,8 +862,8 @@ class FitProblem:
             ok = (status.code == 0) | (status.step > p["valid"]) | ~p["active"]
             return xs[-1], (yhat, xs[-1], ok, Y)
 
-        per_piece = {key: getattr(d, key) for key in ("reset", "src", "valid", "u_full", "u_half",
-                                             "row_ch", "row_idx", "row_w")}
+        per_piece = {key: getattr(d, key) for key in ("reset", "src", "valid", "u_full",
+                                                      "u_half", "row_ch", "row_idx", "row_w")}
         per_piece["active"] = active
         _, (yhat, x_end, ok, Y) = jax.lax.scan(body, jnp.zeros(model.size, X0.dtype), per_piece)
         return yhat, x_end, ok, Y, X0
