@@ -13,8 +13,9 @@ returning a non-finite trajectory.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +27,9 @@ from auvjax.errors import UserError
 from auvjax.inputs import InputError, VoltageProfile
 from auvjax.vehicle import Vehicle
 
+if TYPE_CHECKING:
+    from auvjax.scenarios import Scenario
+
 __all__ = [
     "rk4_step",
     "imex_step",
@@ -36,6 +40,13 @@ __all__ = [
     "step",
     "rollout",
     "stage_voltages",
+    "stage_voltages_jit",
+    "host_stage_voltages",
+    "PreparedRun",
+    "prepare_run",
+    "prepare_scenario",
+    "status_message",
+    "raise_for_status",
     "simulate",
     "Trajectory",
     "Status",
@@ -253,6 +264,25 @@ class SimulationError(UserError):
         self.code = code
 
 
+def status_message(code: int, theta_limit_deg: float = THETA_LIMIT_DEG) -> str:
+    """Why a run stopped, from its :class:`Status` code ("" for ``OK``): the words that
+    :func:`simulate`'s error, the stand's and a sweep file's ``reason`` cell use."""
+    if code == OK:
+        return ""
+    return _REASONS[code].format(limit=theta_limit_deg)
+
+
+def raise_for_status(status: Status, dt, theta_limit_deg: float = THETA_LIMIT_DEG,
+                     what: str = "simulation") -> None:
+    """Raise :class:`SimulationError` (``"<what> stopped: <reason> at t = T s"``, T the failing
+    step times dt) for an unbatched run that did not finish; nothing for one that did."""
+    code = int(status.code)
+    if code != OK:
+        t_fail = int(status.step) * dt
+        msg = status_message(code, theta_limit_deg)
+        raise SimulationError(f"{what} stopped: {msg} at t = {t_fail:.6g} s", t_fail, code)
+
+
 def time_grid(duration: float, dt: float, output_dt: float | None = None) -> tuple[int, int]:
     """(steps per output, number of outputs) for a run, after checking the numbers fit.
 
@@ -277,13 +307,48 @@ def time_grid(duration: float, dt: float, output_dt: float | None = None) -> tup
     return k, n_out
 
 
-def stage_voltages(inputs: VoltageProfile, dt, n_steps: int, t0=0.0):
-    """Voltages at every RK4 stage time: (at t_i for i = 0..N, at t_i + dt/2 for i < N).
+def stage_voltages(inputs, dt, n_steps: int, t0=0.0):
+    """Inputs at every step's start and middle: (at t0 + i dt for i = 0..N, at t0 + (i + 1/2) dt
+    for i < N), the stage inputs of every rollout (vehicle, stand, fits, sweeps).
 
+    ``inputs``: anything with ``times`` and ``.at(t)`` (a :class:`VoltageProfile`, the stand's
+    ``BenchInputs``); traced with jnp, or on the host in numpy by :func:`host_stage_voltages`.
     Shapes (N + 1, n) and (N, n). Computed once outside the time loop.
     """
-    i = jnp.arange(n_steps + 1, dtype=inputs.times.dtype)
+    xp = np if isinstance(inputs, _HostProfile) else jnp
+    i = xp.arange(n_steps + 1, dtype=inputs.times.dtype)
     return inputs.at(t0 + i * dt), inputs.at(t0 + (i[:-1] + 0.5) * dt)
+
+
+# One compiled program for the inputs (op by op, the interpolations cost ~1 s of compiles):
+# :func:`stage_voltages` compiled (the step count static), one program per run length for every
+# chunk of a sweep and every evaluation of a design optimisation.
+stage_voltages_jit = jax.jit(stage_voltages, static_argnums=2)
+
+
+class _HostProfile(NamedTuple):
+    """A profile's samples in float64 numpy, with :meth:`VoltageProfile.at` in numpy."""
+
+    times: np.ndarray
+    volts: np.ndarray
+
+    def at(self, t):
+        if not self.volts.shape[1]:
+            return np.zeros((t.size, 0))
+        cols = [np.interp(t, self.times, self.volts[:, k]) for k in range(self.volts.shape[1])]
+        return np.stack(cols, -1)
+
+
+def host_stage_voltages(inputs: VoltageProfile, dt: float, n_steps: int, dtype):
+    """:func:`stage_voltages` in numpy (float64, then cast to ``dtype``), outside any compiled
+    program: the program then depends only on the number of steps, not on the profile's
+    breakpoints, and compiles less."""
+    host = _HostProfile(np.asarray(inputs.times, np.float64), np.asarray(inputs.volts, np.float64))
+    v_full, v_half = stage_voltages(host, dt, n_steps)
+    return jnp.asarray(v_full, dtype), jnp.asarray(v_half, dtype)
+
+
+_host_stage_voltages = host_stage_voltages  # the old name, which benchmarks/run.py uses
 
 
 # The classic RK4 tableau: stage times c_j (fractions of dt) and weights b_j.
@@ -374,33 +439,17 @@ def rk4_rollout(
         raise ValueError(f"{n_steps} steps is not a multiple of steps_per_output = {k}")
     if checkpoint not in (True, False, "step", "output"):
         raise ValueError(f"checkpoint must be True, False, 'step' or 'output', got {checkpoint!r}")
-    limit = math.radians(theta_limit_deg)
-    batch = x0.shape[1:]
     if stage_loop is None:
         stage_loop = x0.ndim == 1
-    if method == "rk4":
-        rk4 = _rk4_stage_loop if stage_loop else rk4_step
-    elif method == "imex":
-        if solve is None or n_explicit is None:
-            raise ValueError("method 'imex' needs solve and n_explicit")
-        rk4 = lambda f, x, dt, u0, uh, u1, *a: imex_step(
-            f, solve, x, dt, u0, uh, u1, *a, n_explicit=n_explicit, stage_loop=stage_loop)
-    else:
-        raise ValueError(f"method must be 'rk4' or 'imex', got {method!r}")
+    rk4 = _stepper(method, stage_loop, solve, n_explicit)
+    one = _guarded_step(rk4, f, args, dt, theta_index, math.radians(theta_limit_deg))
+    return _scan_outputs(one, x0, u_full, u_half, k, checkpoint)
 
-    def one(carry, u):
-        x, code, fail_step, i = carry
-        x_new = rk4(f, x, dt, *u, *args)
-        new_code = jnp.where(jnp.all(jnp.isfinite(x_new), axis=0), OK, NON_FINITE)
-        if theta_index is not None:
-            singular = jnp.abs(x_new[theta_index]) >= limit
-            new_code = jnp.where((new_code == OK) & singular, SINGULAR, new_code)
-        fresh = (code == OK) & (new_code != OK)
-        code = jnp.where(code == OK, new_code, code)
-        fail_step = jnp.where(fresh, i + 1, fail_step)
-        x = jnp.where((code == OK)[None], x_new, x)
-        return (x, code, fail_step, i + 1), None
 
+def _scan_outputs(one, x0, u_full, u_half, k: int, checkpoint):
+    """:func:`rk4_rollout`'s loops: k steps ``one`` (checkpointed as asked) per output."""
+    n_steps = u_half.shape[0]
+    batch = x0.shape[1:]
     if checkpoint:
         one = jax.checkpoint(one)
 
@@ -421,6 +470,39 @@ def rk4_rollout(
     )
     (_, code, fail_step, _), xs = jax.lax.scan(output, init, us)
     return jnp.concatenate([x0[None], xs], axis=0), Status(code, fail_step)
+
+
+def _stepper(method: str, stage_loop: bool, solve, n_explicit):
+    """The step ``step(f, x, dt, u0, uh, u1, *args)`` of :func:`rk4_rollout`'s ``method``."""
+    if method == "rk4":
+        return _rk4_stage_loop if stage_loop else rk4_step
+    if method == "imex":
+        if solve is None or n_explicit is None:
+            raise ValueError("method 'imex' needs solve and n_explicit")
+        return lambda f, x, dt, u0, uh, u1, *a: imex_step(
+            f, solve, x, dt, u0, uh, u1, *a, n_explicit=n_explicit, stage_loop=stage_loop)
+    raise ValueError(f"method must be 'rk4' or 'imex', got {method!r}")
+
+
+def _guarded_step(rk4, f, args, dt, theta_index: int | None, limit: float):
+    """The scan body of :func:`rk4_rollout`: one step on the carry (x, code, fail_step, i),
+    the state frozen at its last good value once the run fails (non-finite, or |theta| >=
+    limit [rad] with a ``theta_index``), and the step recorded."""
+
+    def one(carry, u):
+        x, code, fail_step, i = carry
+        x_new = rk4(f, x, dt, *u, *args)
+        new_code = jnp.where(jnp.all(jnp.isfinite(x_new), axis=0), OK, NON_FINITE)
+        if theta_index is not None:
+            singular = jnp.abs(x_new[theta_index]) >= limit
+            new_code = jnp.where((new_code == OK) & singular, SINGULAR, new_code)
+        fresh = (code == OK) & (new_code != OK)
+        code = jnp.where(code == OK, new_code, code)
+        fail_step = jnp.where(fresh, i + 1, fail_step)
+        x = jnp.where((code == OK)[None], x_new, x)
+        return (x, code, fail_step, i + 1), None
+
+    return one
 
 
 def rollout(
@@ -470,18 +552,121 @@ def _simulate_jit(vehicle, x0, v_full, v_half, dt, steps_per_output, theta_limit
                    method=method)
 
 
-def _host_stage_voltages(inputs: VoltageProfile, dt: float, n_steps: int, dtype):
-    """:func:`stage_voltages` in numpy, outside the compiled program: the program then depends
-    only on the number of steps, not on the profile's breakpoints, and compiles less."""
-    times = np.asarray(inputs.times, np.float64)
-    volts = np.asarray(inputs.volts, np.float64)
-    i = np.arange(n_steps + 1, dtype=np.float64)
+@dataclass(frozen=True)
+class PreparedRun:
+    """One run's inputs, made once and checked (:func:`prepare_run`, :func:`prepare_scenario`):
+    all that a rollout of it needs besides the vehicle.
 
-    def at(t):
-        return np.stack([np.interp(t, times, volts[:, k]) for k in range(volts.shape[1])], -1) \
-            if volts.shape[1] else np.zeros((t.size, 0))
+    Attributes:
+        x0: initial state (12 + 2n,), in the run's dtype.
+        v_full, v_half: the stage inputs, voltages at every step's start (N + 1, n) and middle
+            (N, n) (:func:`stage_voltages`).
+        t_out: output times (n_out + 1,) [s], 0 to the duration.
+        dt: the step [s], as given; k: steps per output; n_out: outputs after t = 0.
+        method: ``rk4`` or ``imex``; theta_limit_deg: |theta| that stops the run.
+    """
 
-    return jnp.asarray(at(i * dt), dtype), jnp.asarray(at((i[:-1] + 0.5) * dt), dtype)
+    x0: jax.Array
+    v_full: jax.Array
+    v_half: jax.Array
+    t_out: jax.Array
+    dt: float
+    k: int
+    n_out: int
+    method: str
+    theta_limit_deg: float
+
+    @property
+    def n_steps(self) -> int:
+        return self.k * self.n_out
+
+    @property
+    def volts_out(self) -> jax.Array:
+        """The voltages at the output times, (n_out + 1, n)."""
+        return self.v_full[:: self.k]
+
+
+STAGE_EVALUATIONS = ("host", "compiled", "eager")
+
+
+def prepare_run(
+    vehicle: Vehicle,
+    inputs: VoltageProfile,
+    duration: float,
+    dt: float = 1e-3,
+    output_dt: float | None = None,
+    x0=None,
+    theta_limit_deg: float = THETA_LIMIT_DEG,
+    method: str = "rk4",
+    *,
+    evaluate: str = "host",
+) -> PreparedRun:
+    """The checked :class:`PreparedRun` of a manoeuvre (:func:`simulate`'s arguments).
+
+    ``evaluate`` says how the stage inputs are computed: ``host`` (numpy, float64, then cast:
+    :func:`host_stage_voltages`), ``compiled`` (:data:`stage_voltages_jit` in the run's dtype)
+    or ``eager`` (:func:`stage_voltages` op by op); the three agree to rounding (1e-15 V).
+
+    Raises:
+        InputError: a time grid, inputs, initial state or method that do not fit.
+    """
+    k, n_out = time_grid(duration, dt, output_dt)
+    n = vehicle.n_thrusters
+    if not isinstance(inputs, VoltageProfile):
+        raise InputError(f"inputs must be a VoltageProfile, got {type(inputs).__name__}")
+    if inputs.n_thrusters != n:
+        raise InputError(f"inputs give {inputs.n_thrusters} voltages, vehicle has {n} thrusters")
+    dtype = jnp.asarray(vehicle.rho).dtype
+    x0 = _checked_initial_state(x0, n, dtype, theta_limit_deg)
+    return _prepared(inputs, x0, dt, k, n_out, method, theta_limit_deg, dtype, evaluate)
+
+
+def prepare_scenario(vehicle: Vehicle, scenario: Scenario,
+                     theta_limit_deg: float = THETA_LIMIT_DEG, method: str = "rk4", *,
+                     evaluate: str = "compiled") -> PreparedRun:
+    """The :class:`PreparedRun` of a scenario (its profile, initial state and times) for this
+    vehicle; ``evaluate`` as :func:`prepare_run` (a sweep's and a design's: ``compiled``).
+
+    Raises:
+        ScenarioError, InputError: a scenario that does not fit the vehicle or its time grid.
+    """
+    scenario.check(vehicle)
+    k, n_out = time_grid(scenario.duration, scenario.dt, scenario.output_dt)
+    dtype = jnp.asarray(vehicle.rho).dtype
+    x0 = scenario.initial_state(vehicle, dtype)
+    prof = scenario.profile(vehicle)
+    return _prepared(prof, x0, scenario.dt, k, n_out, method, theta_limit_deg, dtype, evaluate)
+
+
+def _checked_initial_state(x0, n: int, dtype, theta_limit_deg: float) -> jax.Array:
+    """x0 (default the rest state) in dtype, after checking its shape, values and pitch."""
+    if x0 is None:
+        x0 = st.zeros(n, dtype)
+    x0 = jnp.asarray(x0, dtype)
+    if x0.shape != (st.size(n),):
+        raise InputError(f"initial state has shape {x0.shape}, expected ({st.size(n)},)")
+    if not np.all(np.isfinite(np.asarray(x0))):
+        raise InputError("initial state is not finite")
+    if abs(float(x0[st.ANGLES][1])) >= math.radians(theta_limit_deg):
+        raise InputError(f"initial pitch is at or beyond the {theta_limit_deg:g} deg limit")
+    return x0
+
+
+def _prepared(inputs, x0, dt, k, n_out, method, theta_limit_deg, dtype, evaluate) -> PreparedRun:
+    if evaluate == "host":
+        v_full, v_half = host_stage_voltages(inputs, dt, k * n_out, dtype)
+    elif evaluate in ("compiled", "eager"):
+        prof = VoltageProfile(jnp.asarray(inputs.times, dtype), jnp.asarray(inputs.volts, dtype))
+        if evaluate == "compiled":
+            v_full, v_half = stage_voltages_jit(prof, jnp.asarray(dt, dtype), k * n_out)
+        else:
+            v_full, v_half = stage_voltages(prof, dt, k * n_out)
+    else:
+        raise ValueError(f"evaluate must be one of {STAGE_EVALUATIONS}, got {evaluate!r}")
+    if method not in ("rk4", "imex"):
+        raise InputError(f"method must be 'rk4' or 'imex', got {method!r}")
+    t_out = jnp.arange(n_out + 1, dtype=dtype) * (k * dt)
+    return PreparedRun(x0, v_full, v_half, t_out, dt, k, n_out, method, float(theta_limit_deg))
 
 
 def simulate(
@@ -514,33 +699,9 @@ def simulate(
         SimulationError: the state became non-finite or reached the singularity; the error
             carries the time.
     """
-    k, n_out = time_grid(duration, dt, output_dt)
-    n = vehicle.n_thrusters
-    if not isinstance(inputs, VoltageProfile):
-        raise InputError(f"inputs must be a VoltageProfile, got {type(inputs).__name__}")
-    if inputs.n_thrusters != n:
-        raise InputError(f"inputs give {inputs.n_thrusters} voltages, vehicle has {n} thrusters")
-    dtype = jnp.asarray(vehicle.rho).dtype
-    if x0 is None:
-        x0 = st.zeros(n, dtype)
-    x0 = jnp.asarray(x0, dtype)
-    if x0.shape != (st.size(n),):
-        raise InputError(f"initial state has shape {x0.shape}, expected ({st.size(n)},)")
-    if not np.all(np.isfinite(np.asarray(x0))):
-        raise InputError("initial state is not finite")
-    if abs(float(x0[st.ANGLES][1])) >= math.radians(theta_limit_deg):
-        raise InputError(f"initial pitch is at or beyond the {theta_limit_deg:g} deg limit")
-    v_full, v_half = _host_stage_voltages(inputs, dt, k * n_out, dtype)
-    if method not in ("rk4", "imex"):
-        raise InputError(f"method must be 'rk4' or 'imex', got {method!r}")
-    xs, status = _simulate_jit(
-        vehicle, x0, v_full, v_half, jnp.asarray(dt, dtype), k, float(theta_limit_deg), method
-    )
-    volts = v_full[::k]
-    code = int(status.code)
-    if code != OK:
-        t_fail = int(status.step) * dt
-        msg = _REASONS[code].format(limit=theta_limit_deg)
-        raise SimulationError(f"simulation stopped: {msg} at t = {t_fail:.6g} s", t_fail, code)
-    t = jnp.arange(n_out + 1, dtype=dtype) * (k * dt)
-    return Trajectory(t, xs, volts)
+    run = prepare_run(vehicle, inputs, duration, dt, output_dt, x0, theta_limit_deg, method)
+    dtype = run.t_out.dtype
+    xs, status = _simulate_jit(vehicle, run.x0, run.v_full, run.v_half, jnp.asarray(dt, dtype),
+                               run.k, run.theta_limit_deg, method)
+    raise_for_status(status, dt, theta_limit_deg)
+    return Trajectory(run.t_out, xs, run.volts_out)

@@ -34,7 +34,7 @@ import numpy as np
 
 from auvjax import thruster as thr
 from auvjax.inputs import InputError
-from auvjax.integrate import OK, SimulationError, rk4_rollout, time_grid
+from auvjax.integrate import raise_for_status, rk4_rollout, stage_voltages, time_grid
 from auvjax.vehicle import Vehicle
 
 __all__ = [
@@ -43,13 +43,10 @@ __all__ = [
     "bench_coefficients",
     "bench_derivative",
     "bench_rollout",
-    "bench_stage_inputs",
     "simulate_bench",
     "bench_outputs",
     "check_thrusters",
 ]
-
-
 
 
 class BenchInputs(NamedTuple):
@@ -151,15 +148,6 @@ def bench_derivative(z: jax.Array, u: jax.Array, coeffs: tuple) -> jax.Array:
     return jnp.stack(jnp.broadcast_arrays(*parts))
 
 
-def bench_stage_inputs(inputs: BenchInputs, dt, n_steps: int, t0=0.0):
-    """Inputs at every RK4 stage time: (at t0 + i dt, i = 0..N; at t0 + (i + 1/2) dt, i < N).
-
-    Shapes (N + 1, 2m) and (N, 2m); computed once, outside the time loop.
-    """
-    i = jnp.arange(n_steps + 1, dtype=inputs.times.dtype)
-    return inputs.at(t0 + i * dt), inputs.at(t0 + (i[:-1] + 0.5) * dt)
-
-
 def bench_rollout(
     vehicle: Vehicle,
     thrusters: Sequence[int],
@@ -198,7 +186,7 @@ def bench_rollout(
 
 @partial(jax.jit, static_argnames=("thrusters", "n_steps", "steps_per_output"))
 def _simulate_bench_jit(vehicle, thrusters, inputs, z0, dt, n_steps, steps_per_output):
-    u_full, u_half = bench_stage_inputs(inputs, dt, n_steps)
+    u_full, u_half = stage_voltages(inputs, dt, n_steps)  # BenchInputs.at: (V, U) columns
     zs, status = bench_rollout(vehicle, thrusters, z0, u_full, u_half, dt, steps_per_output)
     return zs, u_full[::steps_per_output], status
 
@@ -247,13 +235,7 @@ def simulate_bench(
     zs, u_out, status = _simulate_bench_jit(
         vehicle, thrusters, inputs, z0, jnp.asarray(dt, dtype), k * n_out, k
     )
-    if int(status.code) != OK:
-        t_fail = int(status.step) * dt
-        raise SimulationError(
-            f"bench simulation stopped: state became non-finite at t = {t_fail:.6g} s",
-            t_fail,
-            int(status.code),
-        )
+    raise_for_status(status, dt, what="bench simulation")  # no Euler check: non-finite only
     t = jnp.arange(n_out + 1, dtype=dtype) * (k * dt)
     return BenchTrajectory(t, zs, u_out, thrusters)
 

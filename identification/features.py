@@ -60,7 +60,7 @@ import numpy as np
 from auvjax import metrics, postprocess
 from auvjax import state as st
 from auvjax.errors import UserError
-from auvjax.integrate import OK, Trajectory, rollout, stage_voltages, time_grid
+from auvjax.integrate import OK, Trajectory, prepare_scenario, rollout
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle, VehicleError, expand_paths, get_value, set_values
 from identification.optimize import OptimizeResult, levenberg_marquardt
@@ -284,12 +284,7 @@ class FeatureProblem:
             for p, v in run.overrides.items():
                 if not math.isfinite(float(v)):
                     raise FeatureError(f"run {run.name!r}: override {p} = {v!r} is not finite")
-            sc.check(self.vehicle)
-            k, n_out = time_grid(sc.duration, sc.dt, sc.output_dt)
-            n_steps = k * n_out
-            profile = sc.profile(self.vehicle)
-            v_full, v_half = stage_voltages(profile, sc.dt, n_steps)
-            t = np.arange(n_out + 1) * (k * sc.dt)
+            prep = prepare_scenario(self.vehicle, sc, evaluate="eager")
             if channel_names is None:
                 n = self.vehicle.n_thrusters
                 shapes = jax.eval_shape(postprocess.channels, self.vehicle,
@@ -297,8 +292,8 @@ class FeatureProblem:
                                         jax.ShapeDtypeStruct((2, n), jnp.float64))
                 channel_names = sorted(shapes)
             self._plans.append(dict(
-                run=run, k=k, dt=float(sc.dt), t=jnp.asarray(t),
-                x0=sc.initial_state(self.vehicle), v_full=v_full, v_half=v_half,
+                run=run, k=prep.k, dt=float(prep.dt), t=prep.t_out,
+                x0=prep.x0, v_full=prep.v_full, v_half=prep.v_half,
                 overrides={p: float(v) for p, v in run.overrides.items()}, features=[],
             ))
         by_run = {p["run"].name: p for p in self._plans}
@@ -500,34 +495,75 @@ def fit_features(
     t_start = time.perf_counter()
     say = progress or (lambda s: None)
     space = ParameterSpace(vehicle, free, tie=tie, bounds=bounds, transforms=transforms)
-    if reuse is not None:
-        problem = reuse
-        if _signature(vehicle, space, runs, targets, links) != problem.signature():
-            raise FeatureError("reuse: the problem was built for another vehicle, runs, "
-                               "targets, parameter space or links")
-    else:
-        problem = FeatureProblem(vehicle, runs, targets, space, links)
+    problem = _problem_for(vehicle, runs, targets, space, links, reuse)
     names = [t.name for t in problem.targets]
-    fitted = list(names if fitted is None else fitted)
-    unknown = [n for n in fitted if n not in names]
-    if unknown:
-        raise FeatureError(f"fitted {unknown[0]!r}: no such target ({', '.join(names)})")
-    if not fitted:
-        raise FeatureError("no target to fit (fitted is empty)")
-    mask = np.array([n in fitted for n in names])
-    theta0 = space.theta0()
-    if start:
-        unknown = [k for k in start if k not in space.names]
-        if unknown:
-            raise FeatureError(f"start {unknown[0]!r}: not a free parameter "
-                               f"({', '.join(space.names)})")
-        theta0 = space.theta_of(start)
+    mask = _fitted_mask(names, fitted)
+    theta0 = _starting_theta(space, start)
     say(f"feature fit: {int(mask.sum())} of {len(names)} targets over {len(problem.runs)} runs "
         f"({', '.join(r.name for r in problem.runs)}); {space.n} free parameter(s)")
     t_c = time.perf_counter()
     f0, ok0, _ = first = problem.linearize(theta0)
     compile_time = time.perf_counter() - t_c
     say(f"  compiled and linearised in {compile_time:.1f} s")
+    evaluate, linearize, residual = _least_squares(problem, space.n, mask, theta0, first)
+    if not ok0:
+        raise FeatureError("the runs fail at the starting parameters (non-finite state or "
+                           "Euler singularity); start elsewhere or bound the parameters")
+    res = levenberg_marquardt(residual, linearize, theta0, max_iterations=max_iterations,
+                              progress=say)
+    theta = np.asarray(res.x, np.float64)
+    f, _, Jf = evaluate(theta)
+    J = (Jf / problem.tol[:, None])[mask]
+    estimates, corr, warnings = _statistics(space, theta, J, rse_threshold, corr_threshold)
+    results = _target_results(problem, f0, f, mask, warnings)
+    for w in warnings:
+        say("  warning: " + w)
+    fitted = problem.vehicle_at(jnp.asarray(theta))
+    fitted = jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)), fitted)
+    return FeatureFitResult(
+        vehicle=fitted, start_vehicle=vehicle, space=space, problem=problem, theta=theta,
+        estimates=estimates, correlation=corr, targets=results, jacobian=J, optimizer=res,
+        converged=bool(res.converged), message=res.message, cost=float(res.cost),
+        iterations=int(res.iterations), wall_time_s=time.perf_counter() - t_start,
+        compile_time_s=compile_time, warnings=warnings,
+    )
+
+
+def _problem_for(vehicle, runs, targets, space, links, reuse) -> FeatureProblem:
+    """A new :class:`FeatureProblem`, or ``reuse`` after checking it was built for these."""
+    if reuse is None:
+        return FeatureProblem(vehicle, runs, targets, space, links)
+    if _signature(vehicle, space, runs, targets, links) != reuse.signature():
+        raise FeatureError("reuse: the problem was built for another vehicle, runs, "
+                           "targets, parameter space or links")
+    return reuse
+
+
+def _fitted_mask(names: Sequence[str], fitted: Sequence[str] | None) -> np.ndarray:
+    """Which targets enter the cost (all by default), after checking the names."""
+    fitted = list(names if fitted is None else fitted)
+    unknown = [n for n in fitted if n not in names]
+    if unknown:
+        raise FeatureError(f"fitted {unknown[0]!r}: no such target ({', '.join(names)})")
+    if not fitted:
+        raise FeatureError("no target to fit (fitted is empty)")
+    return np.array([n in fitted for n in names])
+
+
+def _starting_theta(space: ParameterSpace, start: Mapping[str, float] | None) -> np.ndarray:
+    """theta at the vehicle's values, or at ``start`` after checking its names."""
+    if not start:
+        return space.theta0()
+    unknown = [k for k in start if k not in space.names]
+    if unknown:
+        raise FeatureError(f"start {unknown[0]!r}: not a free parameter "
+                           f"({', '.join(space.names)})")
+    return space.theta_of(start)
+
+
+def _least_squares(problem: FeatureProblem, n: int, mask, theta0, first):
+    """(evaluate, linearize, residual) of the fitted targets for Levenberg-Marquardt, the
+    last linearisation cached (``first`` at theta0)."""
     cache = {"key": np.asarray(theta0, np.float64).tobytes(), "out": first}
 
     def evaluate(th):
@@ -541,22 +577,19 @@ def fit_features(
         r = problem.residuals(f)[mask]
         J = (Jf / problem.tol[:, None])[mask]
         if not (ok and np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
-            return r, False, np.zeros((space.n, space.n)), np.zeros(space.n)
+            return r, False, np.zeros((n, n)), np.zeros(n)
         return r, True, J.T @ J, J.T @ r
 
     def residual(th):
         r, ok, _, _ = linearize(th)
         return r, ok
 
-    if not ok0:
-        raise FeatureError("the runs fail at the starting parameters (non-finite state or "
-                           "Euler singularity); start elsewhere or bound the parameters")
-    res = levenberg_marquardt(residual, linearize, theta0, max_iterations=max_iterations,
-                              progress=say)
-    theta = np.asarray(res.x, np.float64)
-    f, _, Jf = evaluate(theta)
-    J = (Jf / problem.tol[:, None])[mask]
-    estimates, corr, warnings = _statistics(space, theta, J, rse_threshold, corr_threshold)
+    return evaluate, linearize, residual
+
+
+def _target_results(problem: FeatureProblem, f0, f, mask, warnings: list) -> list[TargetResult]:
+    """Each target at the start and the optimum; a warning appended for each fitted target
+    more than one tolerance off."""
     r = problem.residuals(f)
     results = []
     for i, tg in enumerate(problem.targets):
@@ -570,17 +603,7 @@ def fit_features(
         if mask[i] and abs(r[i]) > 1.0:
             warnings.append(f"target {tg.name}: {f[i]:.4g} against {tg.value:.4g} "
                             f"({r[i]:+.2f} tolerances)")
-    for w in warnings:
-        say("  warning: " + w)
-    fitted = problem.vehicle_at(jnp.asarray(theta))
-    fitted = jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)), fitted)
-    return FeatureFitResult(
-        vehicle=fitted, start_vehicle=vehicle, space=space, problem=problem, theta=theta,
-        estimates=estimates, correlation=corr, targets=results, jacobian=J, optimizer=res,
-        converged=bool(res.converged), message=res.message, cost=float(res.cost),
-        iterations=int(res.iterations), wall_time_s=time.perf_counter() - t_start,
-        compile_time_s=compile_time, warnings=warnings,
-    )
+    return results
 
 
 @dataclass(frozen=True)

@@ -177,7 +177,7 @@ def test_gradient_through_rollout_matches_finite_differences(auviking):
 def test_stage_loop_equals_unrolled_rk4(auviking):
     """rk4_rollout with RK4's stages as a loop is the same method as the unrolled step, for the
     vehicle model and the bench model, failures included."""
-    from auvjax.stand import BenchInputs, bench_rollout, bench_stage_inputs
+    from auvjax.stand import BenchInputs, bench_rollout
 
     prof = VoltageProfile.piecewise_linear(
         {0: [(0, 8), (0.5, 8), (0.6, 4)], 1: [(0, 4), (0.5, 4), (0.6, 8)], 2: [(0, 0), (0.3, 6)]},
@@ -192,7 +192,7 @@ def test_stage_loop_equals_unrolled_rk4(auviking):
     assert int(s_got.code) == int(s_ref.code) == 0
 
     inp = BenchInputs.sampled([0.0, 0.1, 1.0], [[0.0], [12.0], [-12.0]], [[0.0], [0.5], [-0.5]])
-    uf, uh = bench_stage_inputs(inp, 1e-3, 1000)
+    uf, uh = stage_voltages(inp, 1e-3, 1000)
     ref, _ = bench_rollout(auviking, (0,), jnp.zeros(2), uf, uh, 1e-3, 10, stage_loop=False)
     got, _ = bench_rollout(auviking, (0,), jnp.zeros(2), uf, uh, 1e-3, 10, stage_loop=True)
     np.testing.assert_allclose(np.asarray(got), np.asarray(ref), rtol=1e-12, atol=1e-10)
@@ -207,13 +207,13 @@ def test_stage_loop_equals_unrolled_rk4(auviking):
 def test_host_stage_voltages_equal_the_traced_ones():
     """simulate's host-side interpolation gives stage_voltages' values: between breakpoints,
     on them, and held past the last one; and an empty (n, 0) profile stays empty."""
-    from auvjax.integrate import _host_stage_voltages
+    from auvjax.integrate import host_stage_voltages
 
     prof = VoltageProfile.piecewise_linear({0: [(0, 0), (0.013, 12), (0.4, -3)],
                                             2: [(0.1, 5)]}, 3)
-    for got, want in zip(_host_stage_voltages(prof, 1e-3, 700, jnp.float64),
+    for got, want in zip(host_stage_voltages(prof, 1e-3, 700, jnp.float64),
                          stage_voltages(prof, 1e-3, 700), strict=True):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
     empty = VoltageProfile(jnp.asarray([0.0, 1.0]), jnp.zeros((2, 0)))
-    vf, vh = _host_stage_voltages(empty, 1e-3, 10, jnp.float64)
+    vf, vh = host_stage_voltages(empty, 1e-3, 10, jnp.float64)
     assert vf.shape == (11, 0) and vh.shape == (10, 0)

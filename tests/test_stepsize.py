@@ -90,7 +90,7 @@ def test_imex_gradient_matches_finite_differences_and_is_finite_at_rest(auviking
         prof = VoltageProfile(jnp.array([0.0, 0.5, 1.5]),
                               jnp.array([[0, 0, 0], [volts, -volts, volts],
                                          [volts, 0.5 * volts, -volts]], dtype=jnp.float64))
-        vf, vh = integrate._host_stage_voltages(prof, dt, N, jnp.float64)
+        vf, vh = integrate.host_stage_voltages(prof, dt, N, jnp.float64)
         p = jnp.array([0.9, 1.1, 0.9])
         g_rev, g_fwd = grad(p, vf, vh), jac(p, vf, vh)
         assert np.all(np.isfinite(g_rev)) and np.all(np.isfinite(g_fwd))

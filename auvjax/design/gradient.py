@@ -38,8 +38,7 @@ from jax.scipy.optimize import minimize
 
 from auvjax import state as st
 from auvjax.errors import UserError
-from auvjax.inputs import VoltageProfile
-from auvjax.integrate import OK, THETA_LIMIT_DEG, Trajectory, rollout, time_grid
+from auvjax.integrate import OK, THETA_LIMIT_DEG, Trajectory, prepare_scenario, rollout
 from auvjax.metrics import motor_currents
 from auvjax.scenarios import Scenario
 from auvjax.design.sweep import (
@@ -47,7 +46,6 @@ from auvjax.design.sweep import (
     field_targets,
     normalise_directions,
     parse_range,
-    stage_voltages_jit,
 )
 from auvjax.vehicle import Vehicle, VehicleError, check_values, get_value, set_values
 
@@ -305,29 +303,23 @@ class DesignProblem(NamedTuple):
 def _problem(vehicle, scenario, variables, fn, theta_limit_deg) -> DesignProblem:
     if not isinstance(scenario, Scenario):
         raise DesignError(f"scenario must be a Scenario, got {type(scenario).__name__}")
-    scenario.check(vehicle)
-    k, n_out = time_grid(scenario.duration, scenario.dt, scenario.output_dt)
-    dtype = jnp.asarray(vehicle.rho).dtype
-    prof = scenario.profile(vehicle)
-    prof = VoltageProfile(jnp.asarray(prof.times, dtype), jnp.asarray(prof.volts, dtype))
-    dt = jnp.asarray(scenario.dt, dtype)
-    v_full, v_half = stage_voltages_jit(prof, dt, k * n_out)
-    x0 = scenario.initial_state(vehicle, dtype)
-    t_out = jnp.arange(n_out + 1, dtype=dtype) * (k * scenario.dt)
+    run = prepare_scenario(vehicle, scenario, theta_limit_deg)
+    dtype = run.t_out.dtype
+    dt = jnp.asarray(run.dt, dtype)
     prob = DesignProblem(
         vehicle,
         scenario,
         tuple(variables),
         fn,
-        (x0, v_full, v_half, t_out, dt),
-        k,
+        (run.x0, run.v_full, run.v_half, run.t_out, dt),
+        run.k,
         float(theta_limit_deg),
     )
     n = vehicle.n_thrusters
     traj = Trajectory(
-        t_out,
-        jax.ShapeDtypeStruct((n_out + 1, st.size(n)), dtype),
-        jax.ShapeDtypeStruct((n_out + 1, n), dtype),
+        run.t_out,
+        jax.ShapeDtypeStruct((run.n_out + 1, st.size(n)), dtype),
+        jax.ShapeDtypeStruct((run.n_out + 1, n), dtype),
     )
     try:
         shape = jax.eval_shape(fn, traj, vehicle)
@@ -463,62 +455,12 @@ def optimize(
     t_c = time.perf_counter()
     evaluate = _value_and_grad.lower(jnp.asarray(p_init, dtype), *args, **statics).compile()
     compile_s = time.perf_counter() - t_c
-    J0, _, code0 = evaluate(jnp.asarray(p_init, dtype), *args)
-    J0 = float(J0)
-    if int(code0) != OK:
-        raise DesignRunError(
-            "the run of the starting design failed (diverged or reached the "
-            "Euler singularity); choose another start"
-        )
-    if not (math.isfinite(J0) and J0 > 0):
-        raise DesignRunError(
-            f"objective at the start is {J0!r}; need a finite value > 0 to scale by"
-        )
-
+    J0 = _starting_value(evaluate, jnp.asarray(p_init, dtype), args)
     history: list[list[float]] = []
-
-    def host(p):
-        J, g, _ = evaluate(jnp.asarray(p, dtype), *args)
-        J, g = np.asarray(J, dtype), np.asarray(g, dtype)
-        history.append([*np.asarray(p, np.float64).tolist(), float(J)])
-        if progress is True:
-            vals = ", ".join(
-                f"{v.name}={x:.6g}" for v, x in zip(variables, history[-1], strict=False)
-            )
-            sys.stderr.write(f"optimize: evaluation {len(history)}: J = {float(J):.6g} at {vals}\n")
-            sys.stderr.flush()
-        elif callable(progress):
-            progress(len(history), np.asarray(p), float(J))
-        return J, g
-
-    shapes = (jax.ShapeDtypeStruct((), dtype), jax.ShapeDtypeStruct((d,), dtype))
-
-    # BFGS asks jax.value_and_grad for the gradient; the custom VJP hands it the one computed
-    # above (forward-mode JVPs, see _forward_gradient).
-    @jax.custom_vjp
-    def J_of(p):
-        return jax.pure_callback(host, shapes, p)[0]
-
-    def J_fwd(p):
-        return jax.pure_callback(host, shapes, p)
-
-    def J_bwd(g, ct):
-        return (ct * g,)
-
-    J_of.defvjp(J_fwd, J_bwd)
+    host = _host_objective(evaluate, args, dtype, variables, progress, history)
     lo_c, hi_c = np.asarray(lo), np.asarray(hi)
-
-    def scaled(z):
-        return J_of(lo_c + (hi_c - lo_c) * jax.nn.sigmoid(z)) / J0
-
-    # The BFGS loop itself is tiny: it runs on a CPU device whatever the backend, so that
-    # the callback can launch the rollout on the default device while it waits.
-    cpu = jax.devices("cpu")[0]
-    run = jax.jit(
-        lambda z: minimize(scaled, z, method="BFGS", options=dict(maxiter=maxiter, gtol=gtol))
-    )
-    res = run(jax.device_put(z0, cpu))
-    jax.block_until_ready(res.x)
+    res = _bfgs(host, (jax.ShapeDtypeStruct((), dtype), jax.ShapeDtypeStruct((d,), dtype)),
+                lo_c, hi_c, J0, z0, maxiter, gtol)
     p_final = np.asarray(lo_c + (hi_c - lo_c) * jax.nn.sigmoid(np.asarray(res.x)), np.float64)
     J_final, _, code = evaluate(jnp.asarray(p_final, dtype), *args)
     J_final, code = float(J_final), int(code)
@@ -538,6 +480,76 @@ def optimize(
         compile_s,
         design_vehicle(vehicle, variables, jnp.asarray(p_final, dtype)),
     )
+
+
+def _starting_value(evaluate, p_init, args) -> float:
+    """J at the start, after checking the run finished and J is finite and > 0 (it scales
+    the objective BFGS sees)."""
+    J0, _, code0 = evaluate(p_init, *args)
+    J0 = float(J0)
+    if int(code0) != OK:
+        raise DesignRunError(
+            "the run of the starting design failed (diverged or reached the "
+            "Euler singularity); choose another start"
+        )
+    if not (math.isfinite(J0) and J0 > 0):
+        raise DesignRunError(
+            f"objective at the start is {J0!r}; need a finite value > 0 to scale by"
+        )
+    return J0
+
+
+def _host_objective(evaluate, args, dtype, variables, progress, history: list):
+    """``host(p) -> (J, dJ/dp)`` (the compiled ``evaluate``) for BFGS's callback: each
+    evaluation appended to ``history`` and reported as ``progress`` asks."""
+
+    def host(p):
+        J, g, _ = evaluate(jnp.asarray(p, dtype), *args)
+        J, g = np.asarray(J, dtype), np.asarray(g, dtype)
+        history.append([*np.asarray(p, np.float64).tolist(), float(J)])
+        if progress is True:
+            vals = ", ".join(
+                f"{v.name}={x:.6g}" for v, x in zip(variables, history[-1], strict=False)
+            )
+            sys.stderr.write(f"optimize: evaluation {len(history)}: J = {float(J):.6g} at {vals}\n")
+            sys.stderr.flush()
+        elif callable(progress):
+            progress(len(history), np.asarray(p), float(J))
+        return J, g
+
+    return host
+
+
+def _bfgs(host, shapes, lo_c, hi_c, J0: float, z0, maxiter: int, gtol: float):
+    """BFGS (``jax.scipy.optimize.minimize``) on z, p = lo + (hi - lo) sigmoid(z), of
+    host(p)[0] / J0; its result."""
+
+    # BFGS asks jax.value_and_grad for the gradient; the custom VJP hands it the one the host
+    # computed (forward-mode JVPs, see _forward_gradient).
+    @jax.custom_vjp
+    def J_of(p):
+        return jax.pure_callback(host, shapes, p)[0]
+
+    def J_fwd(p):
+        return jax.pure_callback(host, shapes, p)
+
+    def J_bwd(g, ct):
+        return (ct * g,)
+
+    J_of.defvjp(J_fwd, J_bwd)
+
+    def scaled(z):
+        return J_of(lo_c + (hi_c - lo_c) * jax.nn.sigmoid(z)) / J0
+
+    # The BFGS loop itself is tiny: it runs on a CPU device whatever the backend, so that
+    # the callback can launch the rollout on the default device while it waits.
+    cpu = jax.devices("cpu")[0]
+    run = jax.jit(
+        lambda z: minimize(scaled, z, method="BFGS", options=dict(maxiter=maxiter, gtol=gtol))
+    )
+    res = run(jax.device_put(z0, cpu))
+    jax.block_until_ready(res.x)
+    return res
 
 
 class GridResult(NamedTuple):

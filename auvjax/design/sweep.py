@@ -68,18 +68,19 @@ import numpy as np
 from jax.sharding import PartitionSpec as P
 
 from auvjax import metrics as mt
+from auvjax import state as st
 from auvjax import xla
 from auvjax.errors import UserError
-from auvjax.inputs import VoltageProfile
 from auvjax.integrate import (
     NON_FINITE,
     OK,
     SINGULAR,
     THETA_LIMIT_DEG,
+    PreparedRun,
     Trajectory,
+    prepare_scenario,
     rollout,
-    stage_voltages,
-    time_grid,
+    status_message,
 )
 from auvjax.io import atomic_write_text, read_header
 from auvjax.scenarios import Scenario
@@ -97,7 +98,6 @@ __all__ = [
     "SweepError",
     "field_targets",
     "block_vehicle",
-    "stage_voltages_jit",
     "Variants",
     "SweepResult",
     "parse_range",
@@ -448,10 +448,6 @@ def _chunk(vehicle, x0, v_full, v_half, t_out, dt, values, *, targets, k, theta_
 # --------------------------------------------------------------------------------------------
 # Result and file format
 
-_REASONS = {
-    NON_FINITE: "state became non-finite",
-    SINGULAR: "pitch reached the Euler-angle singularity (|theta| >= {limit:g} deg)",
-}
 # A run that completed with a NaN metric: code NAN_METRIC + the metric's index in the names.
 NAN_METRIC = 16
 
@@ -461,7 +457,7 @@ def _reason(code: int, limit: float, names: Sequence[str]) -> str:
         return ""
     if code >= NAN_METRIC:
         return f"metric {names[code - NAN_METRIC]!r} is NaN"
-    return _REASONS[code].format(limit=limit)
+    return status_message(code, limit)
 
 
 class SweepResult(NamedTuple):
@@ -531,8 +527,7 @@ class _Plan:
     variants: Variants
     names: tuple[str, ...]
     user: tuple
-    k: int
-    n_out: int
+    run: PreparedRun
     block: int
     dtype: object
     theta_limit: float
@@ -540,8 +535,16 @@ class _Plan:
     header: list[str]
 
     @property
+    def k(self) -> int:
+        return self.run.k
+
+    @property
+    def n_out(self) -> int:
+        return self.run.n_out
+
+    @property
     def n_steps(self) -> int:
-        return self.k * self.n_out
+        return self.run.n_steps
 
     @property
     def n_blocks(self) -> int:
@@ -741,23 +744,22 @@ def _check_user_metrics(user, columns, plan_args) -> tuple:
 def _plan(vehicle, scenario, variants, user, block, theta_limit) -> _Plan:
     if not isinstance(scenario, Scenario):
         raise SweepError(f"scenario must be a Scenario, got {type(scenario).__name__}")
-    scenario.check(vehicle)
-    k, n_out = time_grid(scenario.duration, scenario.dt, scenario.output_dt)
-    dtype = jnp.asarray(vehicle.rho).dtype
+    run = prepare_scenario(vehicle, scenario, theta_limit)
+    dtype = run.t_out.dtype
     n = vehicle.n_thrusters
     # Paths must exist on this vehicle (variants may come from another one).
     for col, paths in zip(variants.columns, variants.targets, strict=True):
         for p in paths:
             field_targets(vehicle, p, f"column {col!r}")
-    t_out = jnp.arange(n_out + 1, dtype=dtype) * (k * scenario.dt)
+    n_out = run.n_out
     volts = jax.ShapeDtypeStruct((n_out + 1, n), dtype)
     user = _check_user_metrics(
-        user or {}, variants.columns, (vehicle, t_out, (n_out + 1, 12 + 2 * n), volts)
+        user or {}, variants.columns, (vehicle, run.t_out, (n_out + 1, st.size(n)), volts)
     )
     names = (*mt.METRICS, *(name for name, _ in user))
     if block is None:
         platform = jax.local_devices()[0].platform
-        block = _default_block(platform, n_out, 12 + 2 * n, dtype.itemsize, len(variants))
+        block = _default_block(platform, n_out, st.size(n), dtype.itemsize, len(variants))
     if not (isinstance(block, int) and block >= 1):
         raise SweepError(f"block (variants per device per chunk) must be >= 1, got {block!r}")
     units = "; ".join(f"{k_}={u}" for k_, (u, _) in mt.METRICS.items())
@@ -790,8 +792,7 @@ def _plan(vehicle, scenario, variants, user, block, theta_limit) -> _Plan:
         variants,
         names,
         user,
-        k,
-        n_out,
+        run,
         block,
         dtype,
         float(theta_limit),
@@ -886,11 +887,7 @@ def sweep(
     t_start = time.perf_counter()
     plan = _plan(vehicle, scenario, variants, metrics, block, theta_limit_deg)
     nproc, proc = jax.process_count(), jax.process_index()
-    local = jax.local_devices()
-    if devices is not None:
-        if not (isinstance(devices, int) and 1 <= devices):
-            raise SweepError(f"devices must be a whole number >= 1, got {devices!r}")
-        local = local[: min(devices, len(local))]
+    local = _local_devices(devices)
     nd = len(local)
     out = Path(out) if out is not None else None
 
@@ -904,40 +901,78 @@ def sweep(
     mine = [j for j in range(plan.n_blocks) if j % nproc == proc and j not in done_blocks]
     chunks = [mine[c : c + nd] for c in range(0, len(mine), nd)]
 
-    # Inputs shared by every chunk.
-    dtype = plan.dtype
-    prof = scenario.profile(vehicle)
-    prof = VoltageProfile(jnp.asarray(prof.times, dtype), jnp.asarray(prof.volts, dtype))
-    dt = jnp.asarray(scenario.dt, dtype)
-    v_full, v_half = stage_voltages_jit(prof, dt, plan.n_steps)
-    x0 = scenario.initial_state(vehicle, dtype)
-    t_out = jnp.arange(plan.n_out + 1, dtype=dtype) * (plan.k * scenario.dt)
-    mesh = jax.make_mesh((nd,), ("b",), axis_types=(jax.sharding.AxisType.Auto,), devices=local)
-    statics = dict(
-        targets=plan.variants.targets,
-        k=plan.k,
-        theta_limit=plan.theta_limit,
-        user=plan.user,
-        mesh=mesh,
-    )
-    replicated = jax.sharding.NamedSharding(mesh, P())
-    split = jax.sharding.NamedSharding(mesh, P(None, "b"))
-    args = jax.device_put((vehicle, x0, v_full, v_half, t_out, dt), replicated)
-
+    engine = _Engine(plan, vehicle, local)
     report = progress if callable(progress) else None
     bar = None
     if progress is True:
         label = "sweep" if nproc == 1 else f"sweep [process {proc + 1}/{nproc}]"
         bar = _Progress(sum(len(plan.block_range(j)) for j in mine), label)
+    total = sum(len(plan.block_range(j)) for j in mine)
+    compile_s, run_s, computed = engine.run(chunks, recs, target, bar, report, total)
 
-    compile_s = run_s = 0.0
-    computed = 0
-    if chunks:
-        t0 = time.perf_counter()
-        shape = jax.ShapeDtypeStruct(
-            (len(plan.variants.columns), nd * plan.block), dtype, sharding=split
+    if nproc > 1:
+        recs = _gather(plan, recs)
+    missing = [i for i in range(len(plan.variants)) if i not in recs]
+    if missing:
+        raise SweepError(f"sweep ended with {len(missing)} variants missing (first {missing[0]})")
+    if out is not None:
+        _write_finished(plan, out, recs, nproc, proc)
+    return _result(plan, recs, time.perf_counter() - t_start, compile_s, run_s, computed,
+                   len(chunks) * nd * plan.block)
+
+
+def _local_devices(devices: int | None) -> list:
+    """The first ``devices`` local JAX devices (all by default), after checking the number."""
+    local = jax.local_devices()
+    if devices is not None:
+        if not (isinstance(devices, int) and 1 <= devices):
+            raise SweepError(f"devices must be a whole number >= 1, got {devices!r}")
+        local = local[: min(devices, len(local))]
+    return local
+
+
+class _Engine:
+    """The compute of a sweep: the chunk program, compiled once for the plan's inputs (the
+    :class:`~auvjax.integrate.PreparedRun`, replicated on every device), and its chunks run one
+    after the other, each dispatched before the previous one's rows are collected."""
+
+    def __init__(self, plan: _Plan, vehicle: Vehicle, local: Sequence):
+        self.plan, self.nd = plan, len(local)
+        run = plan.run
+        dt = jnp.asarray(run.dt, plan.dtype)
+        mesh = jax.make_mesh(
+            (self.nd,), ("b",), axis_types=(jax.sharding.AxisType.Auto,), devices=local
         )
-        compiled = _chunk.lower(*args, shape, **statics).compile()
+        self.statics = dict(
+            targets=plan.variants.targets,
+            k=plan.k,
+            theta_limit=plan.theta_limit,
+            user=plan.user,
+            mesh=mesh,
+        )
+        replicated = jax.sharding.NamedSharding(mesh, P())
+        self.split = jax.sharding.NamedSharding(mesh, P(None, "b"))
+        self.args = jax.device_put(
+            (vehicle, run.x0, run.v_full, run.v_half, run.t_out, dt), replicated
+        )
+
+    def compile(self):
+        plan = self.plan
+        shape = jax.ShapeDtypeStruct(
+            (len(plan.variants.columns), self.nd * plan.block), plan.dtype, sharding=self.split
+        )
+        return _chunk.lower(*self.args, shape, **self.statics).compile()
+
+    def run(self, chunks, recs, target, bar, report, total) -> tuple[float, float, int]:
+        """Run the chunks, adding their records to ``recs`` and appending their rows to
+        ``target`` as each finishes; (compile_s, run_s, variants computed)."""
+        plan, nd = self.plan, self.nd
+        compile_s = run_s = 0.0
+        computed = 0
+        if not chunks:
+            return compile_s, run_s, computed
+        t0 = time.perf_counter()
+        compiled = self.compile()
         compile_s = time.perf_counter() - t0
         if bar:
             bar(0, 0, len(chunks), f" (compiled in {compile_s:.1f} s)")
@@ -947,10 +982,11 @@ def sweep(
             launched = None
             if blocks is not None:  # dispatch this chunk before collecting the previous one
                 idx = _chunk_indices(plan, blocks, nd)
-                vals = jax.device_put(np.asarray(plan.variants.values[idx].T, dtype), split)
-                launched = (blocks, compiled(*args, vals))
+                vals = jax.device_put(np.asarray(plan.variants.values[idx].T, plan.dtype),
+                                      self.split)
+                launched = (blocks, compiled(*self.args, vals))
             if pending is not None:
-                new = _collect(plan, *pending, scenario.dt)
+                new = _collect(plan, *pending, plan.scenario.dt)
                 recs.update(new)
                 computed += len(new)
                 if target is not None:
@@ -958,28 +994,31 @@ def sweep(
                 if bar:
                     bar(computed, c, len(chunks))
                 if report:
-                    report(computed, sum(len(plan.block_range(j)) for j in mine), c, len(chunks))
+                    report(computed, total, c, len(chunks))
             pending = launched
         run_s = time.perf_counter() - t_run
+        return compile_s, run_s, computed
 
+
+def _write_finished(plan: _Plan, out: Path, recs, nproc: int, proc: int) -> None:
+    """``out`` written whole from every record (process 0), then the part and unfinished
+    files removed."""
+    if proc == 0:
+        atomic_write_text(out, plan.head_text() + plan.format_rows(recs))
     if nproc > 1:
-        recs = _gather(plan, recs)
-    missing = [i for i in range(len(plan.variants)) if i not in recs]
-    if missing:
-        raise SweepError(f"sweep ended with {len(missing)} variants missing (first {missing[0]})")
-    if out is not None:
-        if proc == 0:
-            atomic_write_text(out, plan.head_text() + plan.format_rows(recs))
-        if nproc > 1:
-            from jax.experimental import multihost_utils
+        from jax.experimental import multihost_utils
 
-            multihost_utils.sync_global_devices("auvjax-sweep-written")
-        for p in _parts(out):
-            if proc == 0 or p == Path(f"{out}.part{proc}"):
-                p.unlink(missing_ok=True)
-        if proc == 0:
-            unfinished_path(out).unlink(missing_ok=True)
-    # The result holds the values as the file does (12 significant digits).
+        multihost_utils.sync_global_devices("auvjax-sweep-written")
+    for p in _parts(out):
+        if proc == 0 or p == Path(f"{out}.part{proc}"):
+            p.unlink(missing_ok=True)
+    if proc == 0:
+        unfinished_path(out).unlink(missing_ok=True)
+
+
+def _result(plan: _Plan, recs, wall_s, compile_s, run_s, computed, padded) -> SweepResult:
+    """The :class:`SweepResult` of every record, its values as the file holds them (12
+    significant digits)."""
     order = sorted(recs)
     table_ = np.stack([recs[i] for i in order])
     rounded = np.vectorize(lambda x: _parse_num(_num(x)))(table_[:, 1:]) if len(order) else table_
@@ -990,19 +1029,13 @@ def sweep(
         table_[:, 0].astype(np.int64),
         rounded[:, 0],
         plan.n_steps,
-        time.perf_counter() - t_start,
+        wall_s,
         compile_s,
         run_s,
         computed,
-        len(chunks) * nd * plan.block,
+        padded,
         plan.theta_limit,
     )
-
-
-# One compiled program for the inputs (op by op, the interpolations cost ~1 s of compiles).
-# :func:`auvjax.integrate.stage_voltages` compiled (the step count static): one program per
-# scenario length for every chunk of a sweep and every evaluation of a design optimisation.
-stage_voltages_jit = jax.jit(stage_voltages, static_argnums=2)
 
 
 def _chunk_indices(plan: _Plan, blocks: Sequence[int], nd: int) -> np.ndarray:
