@@ -216,9 +216,9 @@ def choose_step(vehicle, profiles, duration: float, x0s, interval: float, *,
         if i + 1 == len(steps):
             break
         nxt = run(steps[i + 1])
-        diff = np.abs(prev[0][:, 6:12] - nxt[0][:, 6:12]) * mask[:, None, :]
-        e_pos = float(np.max(diff[:, 0:3])) * 16.0 / 15.0
-        e_ang = float(np.max(diff[:, 3:6])) * 16.0 / 15.0
+        diff = np.abs(prev[0] - nxt[0]) * mask[:, None, :]
+        e_pos = float(np.max(diff[:, st.POS])) * 16.0 / 15.0
+        e_ang = float(np.max(diff[:, st.ANGLES])) * 16.0 / 15.0
         finite = bool(np.all(prev[1]) and np.all(nxt[1]))
         if not finite:
             e_pos = e_ang = math.inf

@@ -20,6 +20,7 @@ import tempfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from auvjax import state as st
 from auvjax.errors import UserError
 from auvjax.vehicle import (
     Vehicle,
@@ -373,7 +374,7 @@ def run_cost(steps: int, n_out: int, n_thrusters: int, tangents: int = 0) -> tup
     output interval and the derived channels, the log text; ``tangents`` forward-mode
     directions multiply the states kept.
     """
-    n_state = 12 + 2 * n_thrusters
+    n_state = st.size(n_thrusters)
     per_step = 8 * (6 + 6 * n_thrusters)
     per_out = 8 * (3 * n_state + 12 * n_thrusters + 30) * (1 + tangents) + 2500
     return steps * STEP_S * (1 + tangents), float(steps * per_step + (n_out + 1) * per_out)
@@ -385,7 +386,7 @@ def sweep_cost(
 ) -> tuple[float, float]:
     """(seconds, bytes) estimated for a sweep: the variants table and one row per variant on
     the host, the inputs, and one chunk of states per device (as ``auvjax.design.sweep`` sizes it)."""
-    n_state = 12 + 2 * n_thrusters
+    n_state = st.size(n_thrusters)
     per_variant = 8 * (4 * n_columns + 2 * n_paths) + 3000
     per_block_variant = (n_out + 1) * n_state * 8 * 4
     if block is None:
