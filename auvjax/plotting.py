@@ -38,30 +38,8 @@ def _three(ax, out, keys, labels, scale=1.0, ylabel=""):
     ax.legend(fontsize=7, loc="best")
 
 
-def plot_run(
-    out: Mapping[str, np.ndarray],
-    path: str | os.PathLike,
-    thruster_names: Sequence[str],
-    title: str = "",
-    dpi: int = 110,
-) -> None:
-    """A 4 x 4 panel summary of one run, written atomically to ``path``.
-
-    Rows: inputs and thrust (seed Figs. 19, 22); motor current, torque, rpm and power
-    (Figs. 19-20); position, velocity and the path (Figs. 23, 24, 26); orientation and its
-    rates (Figs. 25, 27).
-
-    Args:
-        out: :func:`auvjax.postprocess.outputs` of the run.
-        thruster_names: labels in state order.
-        dpi: resolution of a raster image.
-    """
-    deg = 180.0 / np.pi
-    names = list(thruster_names)
-    fig, axes = plt.subplots(4, 4, figsize=(17, 13), constrained_layout=True)
-    t = out["t"]
-
-    ax = axes[0]
+def _inputs_row(ax, out, names) -> None:
+    """Voltages, thrust, duct flow and power against torque (Figs. 19, 22)."""
     _per_thruster(ax[0], out, "V", names, ylabel="voltage [V]")
     ax[0].set_title("control signal")
     _per_thruster(ax[1], out, "thrust", names, ylabel="thrust [N]")
@@ -75,7 +53,9 @@ def plot_run(
     ax[3].set_title("motor power vs torque")
     ax[3].legend(fontsize=7)
 
-    ax = axes[1]
+
+def _motor_row(ax, out, names, t) -> None:
+    """Motor current, torque, propeller rate and power (Figs. 19-20)."""
     _per_thruster(ax[0], out, "current", names, ylabel="current [A]")
     ax[0].set_title("motor current")
     _per_thruster(ax[1], out, "torque", names, ylabel="torque [N m]")
@@ -89,7 +69,9 @@ def plot_run(
     ax[3].set_title("power (solid: V I, dashed: torque x rate)")
     ax[3].legend(fontsize=6, ncol=2)
 
-    ax = axes[2]
+
+def _position_row(ax, out) -> None:
+    """Position, body velocity and the path from above and the side (Figs. 23, 24, 26)."""
     _three(ax[0], out, ("x", "y", "z"), ("x north", "y east", "z down"), ylabel="position [m]")
     ax[0].set_title("position (NED)")
     _three(ax[1], out, ("u", "v", "w"), ("u", "v", "w"), ylabel="body velocity [m/s]")
@@ -108,7 +90,10 @@ def plot_run(
     ax[3].set_ylabel("depth z [m]")
     ax[3].set_title("path, side view")
 
-    ax = axes[3]
+
+def _orientation_row(ax, out, t) -> None:
+    """Bryant angles, body rates, speed and acceleration (Figs. 25, 27)."""
+    deg = 180.0 / np.pi
     _three(ax[0], out, ("phi", "theta", "psi"), ("phi", "theta", "psi"), deg, "angle [deg]")
     ax[0].set_title("orientation (Bryant angles)")
     _three(ax[1], out, ("p", "q", "r"), ("p", "q", "r"), deg, "body rate [deg/s]")
@@ -122,6 +107,32 @@ def plot_run(
     _three(ax[3], out, ("udot", "vdot", "wdot"), ("udot", "vdot", "wdot"), ylabel="[m/s^2]")
     ax[3].set_title("body acceleration")
 
+
+def plot_run(
+    out: Mapping[str, np.ndarray],
+    path: str | os.PathLike,
+    thruster_names: Sequence[str],
+    title: str = "",
+    dpi: int = 110,
+) -> None:
+    """A 4 x 4 panel summary of one run, written atomically to ``path``.
+
+    Rows: inputs and thrust (seed Figs. 19, 22); motor current, torque, rpm and power
+    (Figs. 19-20); position, velocity and the path (Figs. 23, 24, 26); orientation and its
+    rates (Figs. 25, 27).
+
+    Args:
+        out: :func:`auvjax.postprocess.outputs` of the run.
+        thruster_names: labels in state order.
+        dpi: resolution of a raster image.
+    """
+    names = list(thruster_names)
+    fig, axes = plt.subplots(4, 4, figsize=(17, 13), constrained_layout=True)
+    t = out["t"]
+    _inputs_row(axes[0], out, names)
+    _motor_row(axes[1], out, names, t)
+    _position_row(axes[2], out)
+    _orientation_row(axes[3], out, t)
     for a in axes[:, :].ravel():
         a.grid(True, alpha=0.3)
         if not a.get_xlabel():

@@ -112,34 +112,9 @@ def run(args: argparse.Namespace) -> int:
         raise ds.DesignError(f"--maxiter must be >= 1, got {args.maxiter}")
     if not args.gtol > 0:
         raise ds.DesignError(f"--gtol must be > 0, got {args.gtol}")
-    counts = None
-    if args.grid is not None:
-        try:
-            counts = [int(c) for c in args.grid.split(",")]
-        except ValueError:
-            raise ds.DesignError(f"--grid {args.grid!r}: expected N or N,N,...") from None
-        if len(counts) == 1:
-            counts = counts * len(variables)
-        if len(counts) != len(variables) or min(counts) < 2:
-            raise ds.DesignError(
-                f"--grid {args.grid!r}: need counts >= 2, one or one per design variable "
-                f"({len(variables)})"
-            )
+    counts = grid_counts(args.grid, len(variables))
     common.enable_compilation_cache()
-    # the step: as given, or the largest RK4 step meeting --tol on the starting design (the
-    # size checked first at the largest candidate, then again below at the chosen step)
-    common.check_run(args, scenario, vehicle, tangents=len(variables), repeats=3 * args.maxiter)
-    scenario, _ = common.choose_step(args, scenario, vehicle, "rk4",
-                                     quiet=getattr(args, "quiet", False))
-    # One objective and gradient (one tangent per variable) per BFGS evaluation, ~3 per
-    # iteration; the grid is a sweep of its points.
-    common.check_run(args, scenario, vehicle, tangents=len(variables), repeats=3 * args.maxiter)
-    if counts:
-        from auvjax.commands.sweep import check_sweep_size
-
-        n_grid = math.prod(counts)
-        check_sweep_size(args, scenario, vehicle, n_grid, len(variables), f"--grid {args.grid}")
-
+    scenario = step_and_sizes(args, scenario, vehicle, len(variables), counts)
     res = ds.optimize(
         vehicle,
         scenario,
@@ -162,19 +137,7 @@ def run(args: argparse.Namespace) -> int:
         )
 
     if args.out:
-        from auvjax.vehicle import save_vehicle
-
-        notes: dict[str, list[str]] = {}
-        for v, x in zip(res.variables, res.values, strict=True):
-            for p in v.paths:
-                notes.setdefault(p.split("[")[0], []).append(f"{p} = {x:.6g}")
-        comments = {k: "optimised: " + "; ".join(n) for k, n in notes.items()}
-        header = (
-            f"optimised by auvjax optimize: scenario {scenario.name} "
-            f"({scenario.duration:g} s), objective {fn.__name__} = {res.objective:.6g} "
-            f"(start {res.initial_objective:.6g})"
-        )
-        save_vehicle(res.vehicle, args.out, comments=comments, header=header)
+        write_design_vehicle(res, args.out, scenario, fn.__name__)
     if args.plot:
         from auvjax.design.plots import plot_design
 
@@ -190,6 +153,65 @@ def run(args: argparse.Namespace) -> int:
             if getattr(args, what):
                 print(f"wrote {getattr(args, what)}")
     return 0
+
+
+def step_and_sizes(args, scenario, vehicle, n_variables: int, counts):
+    """The scenario at its step (as given, or the largest RK4 step meeting --tol on the
+    starting design), after checking the run's (and the grid's) size at the largest candidate
+    step and again at the chosen one."""
+    common.check_run(args, scenario, vehicle, tangents=n_variables, repeats=3 * args.maxiter)
+    scenario, _ = common.choose_step(args, scenario, vehicle, "rk4",
+                                     quiet=getattr(args, "quiet", False))
+    # One objective and gradient (one tangent per variable) per BFGS evaluation, ~3 per
+    # iteration; the grid is a sweep of its points.
+    common.check_run(args, scenario, vehicle, tangents=n_variables, repeats=3 * args.maxiter)
+    if counts:
+        from auvjax.commands.sweep import check_sweep_size
+
+        n_grid = math.prod(counts)
+        check_sweep_size(args, scenario, vehicle, n_grid, n_variables, f"--grid {args.grid}")
+    return scenario
+
+
+def grid_counts(text: str | None, n_variables: int) -> list[int] | None:
+    """``--grid N`` or ``N,N,...`` -> grid points per design variable (None without it).
+
+    Raises:
+        DesignError: not whole numbers, a count below 2, or counts that do not match.
+    """
+    from auvjax.design.gradient import DesignError
+
+    if text is None:
+        return None
+    try:
+        counts = [int(c) for c in text.split(",")]
+    except ValueError:
+        raise DesignError(f"--grid {text!r}: expected N or N,N,...") from None
+    if len(counts) == 1:
+        counts = counts * n_variables
+    if len(counts) != n_variables or min(counts) < 2:
+        raise DesignError(
+            f"--grid {text!r}: need counts >= 2, one or one per design variable "
+            f"({n_variables})"
+        )
+    return counts
+
+
+def write_design_vehicle(res, out, scenario, name: str) -> None:
+    """The optimised vehicle file, each changed field commented with its design value."""
+    from auvjax.vehicle import save_vehicle
+
+    notes: dict[str, list[str]] = {}
+    for v, x in zip(res.variables, res.values, strict=True):
+        for p in v.paths:
+            notes.setdefault(p.split("[")[0], []).append(f"{p} = {x:.6g}")
+    comments = {k: "optimised: " + "; ".join(n) for k, n in notes.items()}
+    header = (
+        f"optimised by auvjax optimize: scenario {scenario.name} "
+        f"({scenario.duration:g} s), objective {name} = {res.objective:.6g} "
+        f"(start {res.initial_objective:.6g})"
+    )
+    save_vehicle(res.vehicle, out, comments=comments, header=header)
 
 
 def design_summary(res, grid, name: str, total_s: float) -> str:

@@ -161,7 +161,6 @@ def run(args: argparse.Namespace) -> int:
 
     import jax
     import jax.numpy as jnp
-    import numpy as np
 
     from auvjax.design import sweep as sw
 
@@ -228,21 +227,30 @@ def run(args: argparse.Namespace) -> int:
             f"{len(variants)} variants"
         )
         plot_sweep(res, args.plot, title)
-    if main_process and "peak_current" in res.names:
-        peak = res.column("peak_current")
-        high = np.flatnonzero(peak > common.CURRENT_WARNING_A)
-        if high.size:
-            common.warn(
-                f"{high.size} of {len(peak)} variants draw a peak motor current above "
-                f"{common.CURRENT_WARNING_A:g} A (variant {high[0]}: {peak[high[0]]:.4g} A): "
-                "check the voltages and motor constants"
-            )
+    if main_process:
+        warn_peak_current(res)
     if not args.quiet and main_process:
         print(summary_text(res, scenario, time.perf_counter() - t_start))
         for what in ("out", "plot"):
             if getattr(args, what):
                 print(f"wrote {getattr(args, what)}")
     return 0
+
+
+def warn_peak_current(res) -> None:
+    """A warning when variants draw a peak motor current above the warning level."""
+    import numpy as np
+
+    if "peak_current" not in res.names:
+        return
+    peak = res.column("peak_current")
+    high = np.flatnonzero(peak > common.CURRENT_WARNING_A)
+    if high.size:
+        common.warn(
+            f"{high.size} of {len(peak)} variants draw a peak motor current above "
+            f"{common.CURRENT_WARNING_A:g} A (variant {high[0]}: {peak[high[0]]:.4g} A): "
+            "check the voltages and motor constants"
+        )
 
 
 def representatives(vehicle, variants, most: int = 8):

@@ -155,15 +155,21 @@ def plot_design(result, grid, path: str | os.PathLike, title: str = "") -> None:
         result: :class:`auvjax.design.gradient.DesignResult`; grid: its
             :class:`auvjax.design.gradient.GridResult` or None.
     """
-    from matplotlib.colors import LogNorm
-
     from auvjax.plotting import plt, save_figure
 
-    hist = result.history
     names = [_short(v.name) for v in result.variables]
-    d = len(names)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.6), constrained_layout=True)
-    ax = axes[0]
+    _objective_panel(axes[0], result, grid)
+    _search_panel(fig, axes[1], result, grid, names)
+    axes[1].set_title("search")
+    if title:
+        fig.suptitle(title)
+    save_figure(fig, path)
+
+
+def _objective_panel(ax, result, grid) -> None:
+    """The objective per evaluation, with the grid's best."""
+    hist = result.history
     ax.semilogy(
         np.arange(1, hist.shape[0] + 1),
         np.maximum(hist[:, -1], 1e-300),
@@ -182,7 +188,15 @@ def plot_design(result, grid, path: str | os.PathLike, title: str = "") -> None:
     ax.set_title(f"J: start {result.initial_objective:.4g}, optimum {result.objective:.4g}")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    ax = axes[1]
+
+
+def _search_panel(fig, ax, result, grid, names) -> None:
+    """The search over the design space: on the grid's objective (one or two variables), or
+    each variable per evaluation."""
+    from matplotlib.colors import LogNorm
+
+    hist = result.history
+    d = len(names)
     if grid is not None and d == 1:
         ax.semilogy(
             grid.values[:, 0],
@@ -223,7 +237,3 @@ def plot_design(result, grid, path: str | os.PathLike, title: str = "") -> None:
         ax.set_ylabel("design value")
         ax.legend(fontsize=8)
         ax.grid(True, alpha=0.3)
-    ax.set_title("search")
-    if title:
-        fig.suptitle(title)
-    save_figure(fig, path)
