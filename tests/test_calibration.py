@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from auvjax import load_vehicle, outputs, set_values, simulate
-from auvjax.studies import calibration
 from auvjax.cli import main
 from auvjax.scenarios import Scenario
+from auvjax.studies import calibration
 from auvjax.vehicle import builtin_vehicles, expand_paths, get_value, scalar_paths
 from identification import FeatureError, Run, Target, fit_features, sensitivity
 from identification.features import FeatureProblem, parse_feature

@@ -15,8 +15,8 @@ import pytest
 
 from auvjax import BUILTIN_SCENARIOS, SimulationError, outputs, set_values, simulate
 from auvjax import metrics as mt
-from auvjax.design import sweep as sw
 from auvjax.cli import main
+from auvjax.design import sweep as sw
 from auvjax.scenarios import Scenario
 
 H = "thrusters.port.position[2],thrusters.starboard.position[2]"  # tied thruster height

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from auvjax.design import gradient as ds
 from auvjax import load_vehicle, outputs, set_values, simulate
 from auvjax.cli import main
+from auvjax.design import gradient as ds
 from auvjax.scenarios import Scenario
 
 H = "thrusters.port.position[2],thrusters.starboard.position[2]"

@@ -385,7 +385,8 @@ def sweep_cost(
     block: int | None, n_devices: int, platform: str = "cpu",
 ) -> tuple[float, float]:
     """(seconds, bytes) estimated for a sweep: the variants table and one row per variant on
-    the host, the inputs, and one chunk of states per device (as ``auvjax.design.sweep`` sizes it)."""
+    the host, the inputs, and one chunk of states per device (as ``auvjax.design.sweep`` sizes
+    it)."""
     n_state = st.size(n_thrusters)
     per_variant = 8 * (4 * n_columns + 2 * n_paths) + 3000
     per_block_variant = (n_out + 1) * n_state * 8 * 4

@@ -37,16 +37,16 @@ import numpy as np
 from jax.scipy.optimize import minimize
 
 from auvjax import state as st
-from auvjax.errors import UserError
-from auvjax.integrate import OK, THETA_LIMIT_DEG, Trajectory, prepare_scenario, rollout
-from auvjax.metrics import motor_currents
-from auvjax.scenarios import Scenario
-from auvjax.design.sweep import (
+from auvjax.design.variants import (
     SweepError,
     field_targets,
     normalise_directions,
     parse_range,
 )
+from auvjax.errors import UserError
+from auvjax.integrate import OK, THETA_LIMIT_DEG, Trajectory, prepare_scenario, rollout
+from auvjax.metrics import motor_currents
+from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle, VehicleError, check_values, get_value, set_values
 
 __all__ = [

@@ -14,8 +14,8 @@ import os
 
 import numpy as np
 
-from auvjax.metrics import METRICS
 from auvjax.design.sweep import SweepError, SweepResult, Variants
+from auvjax.metrics import METRICS
 
 __all__ = ["check_plottable", "varied_columns", "plot_sweep", "plot_grid_map", "plot_design"]
 
