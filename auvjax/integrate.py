@@ -8,6 +8,12 @@ step). The model meets it in :func:`step` and
 :func:`rollout`, which take the state with optional trailing batch axes (batch-last), and in
 :func:`simulate`, the checked entry point that raises :class:`SimulationError` instead of
 returning a non-finite trajectory.
+
+The run boundary: a :class:`PreparedRun` (initial state, stage inputs, output times, step), made
+once by :func:`prepare_run` (a profile) or :func:`prepare_scenario`, is what :func:`simulate`,
+sweeps, design by gradient and feature fits roll out; :func:`stage_voltages` is the one place
+stage inputs are made, and :func:`status_message`/:func:`raise_for_status` the one decoding of
+a :class:`Status`.
 """
 
 from __future__ import annotations
@@ -311,12 +317,13 @@ def stage_voltages(inputs, dt, n_steps: int, t0=0.0):
     """Inputs at every step's start and middle: (at t0 + i dt for i = 0..N, at t0 + (i + 1/2) dt
     for i < N), the stage inputs of every rollout (vehicle, stand, fits, sweeps).
 
-    ``inputs``: anything with ``times`` and ``.at(t)`` (a :class:`VoltageProfile`, the stand's
-    ``BenchInputs``); traced with jnp, or on the host in numpy by :func:`host_stage_voltages`.
+    ``inputs``: anything with ``.at(t)`` (a :class:`VoltageProfile`, the stand's
+    ``BenchInputs``); the times are in the dtype of its ``times`` where it has them (else the
+    default float). Traced with jnp, or on the host in numpy by :func:`host_stage_voltages`.
     Shapes (N + 1, n) and (N, n). Computed once outside the time loop.
     """
     xp = np if isinstance(inputs, _HostProfile) else jnp
-    i = xp.arange(n_steps + 1, dtype=inputs.times.dtype)
+    i = xp.arange(n_steps + 1, dtype=getattr(getattr(inputs, "times", None), "dtype", None))
     return inputs.at(t0 + i * dt), inputs.at(t0 + (i[:-1] + 0.5) * dt)
 
 

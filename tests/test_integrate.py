@@ -40,7 +40,7 @@ def test_rk4_error_falls_16x_when_dt_halves(auviking):
 
 @pytest.mark.slow
 def test_jit_equals_no_jit(auviking):
-    x = state.zeros(3).at[state.VEL].set(jnp.array([0.3, 0.1, -0.05])).at[12:].set(
+    x = state.zeros(3).at[state.VEL].set(jnp.array([0.3, 0.1, -0.05])).at[state.BODY:].set(
         jnp.array([0.5, 100.0, -0.2, -50.0, 0.1, 20.0]))
     v0, vh, v1 = jnp.array([1.0, 2.0, 3.0]), jnp.array([1.5, 2.5, 3.5]), jnp.array([2.0, 3.0, 4.0])
     jitted = step(auviking, x, 0.01, v0, vh, v1)

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from auvjax import integrate, stepsize
+from auvjax import state as st
 from auvjax.errors import UserError
 from auvjax.inputs import VoltageProfile
 from auvjax.integrate import ARK_AE, ARK_AI, ARK_B, ARK_C, simulate
@@ -83,7 +84,8 @@ def test_imex_gradient_matches_finite_differences_and_is_finite_at_rest(auviking
         v = set_values(auviking, {"drag.cd[0]": p[0], "thrusters.port.gamma": p[1],
                                   "thrusters.vertical.dbeta": p[2]})
         xs, _ = integrate.rollout(v, jnp.zeros(18), vf, vh, dt, 1, method="imex")
-        return jnp.sum(xs[:, 6:12] ** 2) + 1e-4 * jnp.sum(xs[:, 12:] ** 2)
+        pose = jnp.sum(xs[:, st.POS] ** 2) + jnp.sum(xs[:, st.ANGLES] ** 2)
+        return pose + 1e-4 * jnp.sum(xs[:, st.BODY :] ** 2)
 
     grad, jac = jax.jit(jax.grad(loss)), jax.jit(jax.jacfwd(loss))
     for volts in (0.0, 6.0):

@@ -15,6 +15,7 @@ import pytest
 
 from auvjax import BUILTIN_SCENARIOS, SimulationError, outputs, set_values, simulate
 from auvjax import metrics as mt
+from auvjax import state as st
 from auvjax.cli import main
 from auvjax.design import sweep as sw
 from auvjax.scenarios import Scenario
@@ -194,11 +195,11 @@ def test_non_finite_variant_is_failed_with_its_time(auviking, tmp_path):
 
 def _synthetic(t, pos, psi, vel, omega, volts, n=3):
     T = t.size
-    x = np.zeros((T, 12 + 2 * n))
-    x[:, 0:3] = vel
-    x[:, 6:9] = pos
-    x[:, 11] = psi
-    x[:, 13::2] = omega[:, None]
+    x = np.zeros((T, st.size(n)))
+    x[:, st.VEL] = vel
+    x[:, st.POS] = pos
+    x[:, st.ANGLES.start + 2] = psi
+    x[:, st.omega_index(0) :: 2] = omega[:, None]
     return jnp.asarray(t), jnp.asarray(x), jnp.asarray(volts)
 
 
