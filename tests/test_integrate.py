@@ -217,3 +217,40 @@ def test_host_stage_voltages_equal_the_traced_ones():
     empty = VoltageProfile(jnp.asarray([0.0, 1.0]), jnp.zeros((2, 0)))
     vf, vh = host_stage_voltages(empty, 1e-3, 10, jnp.float64)
     assert vf.shape == (11, 0) and vh.shape == (10, 0)
+
+
+def test_prepared_run_of_a_scenario(auviking):
+    """prepare_scenario: the stage inputs, initial state and output times of a scenario, the
+    same to rounding whichever way the stage inputs are evaluated; bad options refused."""
+    from auvjax.integrate import STAGE_EVALUATIONS, prepare_run, prepare_scenario
+    from auvjax.scenarios import Scenario
+
+    sc = Scenario("ramp", 0.5, {1: ((0.0, 0.0), (0.13, 12.0))}, initial={"psi": 0.2})
+    runs = {e: prepare_scenario(auviking, sc, evaluate=e) for e in STAGE_EVALUATIONS}
+    for run in runs.values():
+        assert (run.k, run.n_out, run.n_steps) == (10, 50, 500)
+        assert run.v_full.shape == (501, 3) and run.v_half.shape == (500, 3)
+        assert run.volts_out.shape == (51, 3) and float(run.t_out[-1]) == pytest.approx(0.5)
+        assert float(run.x0[state.ANGLES][2]) == 0.2
+    for run in runs.values():
+        for a, b in ((run.v_full, runs["host"].v_full), (run.v_half, runs["host"].v_half)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="evaluate"):
+        prepare_scenario(auviking, sc, evaluate="later")
+    with pytest.raises(InputError, match="method"):
+        prepare_run(auviking, sc.profile(auviking), 0.5, 1e-3, 0.01, method="euler")
+
+
+def test_one_status_decoding():
+    """The words of a failed run, and the error that carries its time."""
+    from auvjax.integrate import NON_FINITE, OK, SINGULAR, Status, raise_for_status, status_message
+
+    assert status_message(OK) == ""
+    assert status_message(NON_FINITE) == "state became non-finite"
+    assert status_message(SINGULAR, 60.0) == (
+        "pitch reached the Euler-angle singularity (|theta| >= 60 deg)")
+    raise_for_status(Status(jnp.asarray(OK), jnp.asarray(-1)), 0.01)
+    with pytest.raises(SimulationError, match=r"^bench run stopped: state became non-finite at "
+                       r"t = 0\.07 s$") as err:
+        raise_for_status(Status(jnp.asarray(NON_FINITE), jnp.asarray(7)), 0.01, what="bench run")
+    assert err.value.time == pytest.approx(0.07) and err.value.code == NON_FINITE
