@@ -40,7 +40,7 @@ def test_rk4_error_falls_16x_when_dt_halves(auviking):
 
 @pytest.mark.slow
 def test_jit_equals_no_jit(auviking):
-    x = state.zeros(3).at[state.VEL].set(jnp.array([0.3, 0.1, -0.05])).at[12:].set(
+    x = state.zeros(3).at[state.VEL].set(jnp.array([0.3, 0.1, -0.05])).at[state.BODY:].set(
         jnp.array([0.5, 100.0, -0.2, -50.0, 0.1, 20.0]))
     v0, vh, v1 = jnp.array([1.0, 2.0, 3.0]), jnp.array([1.5, 2.5, 3.5]), jnp.array([2.0, 3.0, 4.0])
     jitted = step(auviking, x, 0.01, v0, vh, v1)
@@ -177,7 +177,7 @@ def test_gradient_through_rollout_matches_finite_differences(auviking):
 def test_stage_loop_equals_unrolled_rk4(auviking):
     """rk4_rollout with RK4's stages as a loop is the same method as the unrolled step, for the
     vehicle model and the bench model, failures included."""
-    from auvjax.stand import BenchInputs, bench_rollout, bench_stage_inputs
+    from auvjax.stand import BenchInputs, bench_rollout
 
     prof = VoltageProfile.piecewise_linear(
         {0: [(0, 8), (0.5, 8), (0.6, 4)], 1: [(0, 4), (0.5, 4), (0.6, 8)], 2: [(0, 0), (0.3, 6)]},
@@ -192,7 +192,7 @@ def test_stage_loop_equals_unrolled_rk4(auviking):
     assert int(s_got.code) == int(s_ref.code) == 0
 
     inp = BenchInputs.sampled([0.0, 0.1, 1.0], [[0.0], [12.0], [-12.0]], [[0.0], [0.5], [-0.5]])
-    uf, uh = bench_stage_inputs(inp, 1e-3, 1000)
+    uf, uh = stage_voltages(inp, 1e-3, 1000)
     ref, _ = bench_rollout(auviking, (0,), jnp.zeros(2), uf, uh, 1e-3, 10, stage_loop=False)
     got, _ = bench_rollout(auviking, (0,), jnp.zeros(2), uf, uh, 1e-3, 10, stage_loop=True)
     np.testing.assert_allclose(np.asarray(got), np.asarray(ref), rtol=1e-12, atol=1e-10)
@@ -207,13 +207,50 @@ def test_stage_loop_equals_unrolled_rk4(auviking):
 def test_host_stage_voltages_equal_the_traced_ones():
     """simulate's host-side interpolation gives stage_voltages' values: between breakpoints,
     on them, and held past the last one; and an empty (n, 0) profile stays empty."""
-    from auvjax.integrate import _host_stage_voltages
+    from auvjax.integrate import host_stage_voltages
 
     prof = VoltageProfile.piecewise_linear({0: [(0, 0), (0.013, 12), (0.4, -3)],
                                             2: [(0.1, 5)]}, 3)
-    for got, want in zip(_host_stage_voltages(prof, 1e-3, 700, jnp.float64),
+    for got, want in zip(host_stage_voltages(prof, 1e-3, 700, jnp.float64),
                          stage_voltages(prof, 1e-3, 700), strict=True):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
     empty = VoltageProfile(jnp.asarray([0.0, 1.0]), jnp.zeros((2, 0)))
-    vf, vh = _host_stage_voltages(empty, 1e-3, 10, jnp.float64)
+    vf, vh = host_stage_voltages(empty, 1e-3, 10, jnp.float64)
     assert vf.shape == (11, 0) and vh.shape == (10, 0)
+
+
+def test_prepared_run_of_a_scenario(auviking):
+    """prepare_scenario: the stage inputs, initial state and output times of a scenario, the
+    same to rounding whichever way the stage inputs are evaluated; bad options refused."""
+    from auvjax.integrate import STAGE_EVALUATIONS, prepare_run, prepare_scenario
+    from auvjax.scenarios import Scenario
+
+    sc = Scenario("ramp", 0.5, {1: ((0.0, 0.0), (0.13, 12.0))}, initial={"psi": 0.2})
+    runs = {e: prepare_scenario(auviking, sc, evaluate=e) for e in STAGE_EVALUATIONS}
+    for run in runs.values():
+        assert (run.k, run.n_out, run.n_steps) == (10, 50, 500)
+        assert run.v_full.shape == (501, 3) and run.v_half.shape == (500, 3)
+        assert run.volts_out.shape == (51, 3) and float(run.t_out[-1]) == pytest.approx(0.5)
+        assert float(run.x0[state.ANGLES][2]) == 0.2
+    for run in runs.values():
+        for a, b in ((run.v_full, runs["host"].v_full), (run.v_half, runs["host"].v_half)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="evaluate"):
+        prepare_scenario(auviking, sc, evaluate="later")
+    with pytest.raises(InputError, match="method"):
+        prepare_run(auviking, sc.profile(auviking), 0.5, 1e-3, 0.01, method="euler")
+
+
+def test_one_status_decoding():
+    """The words of a failed run, and the error that carries its time."""
+    from auvjax.integrate import NON_FINITE, OK, SINGULAR, Status, raise_for_status, status_message
+
+    assert status_message(OK) == ""
+    assert status_message(NON_FINITE) == "state became non-finite"
+    assert status_message(SINGULAR, 60.0) == (
+        "pitch reached the Euler-angle singularity (|theta| >= 60 deg)")
+    raise_for_status(Status(jnp.asarray(OK), jnp.asarray(-1)), 0.01)
+    with pytest.raises(SimulationError, match=r"^bench run stopped: state became non-finite at "
+                       r"t = 0\.07 s$") as err:
+        raise_for_status(Status(jnp.asarray(NON_FINITE), jnp.asarray(7)), 0.01, what="bench run")
+    assert err.value.time == pytest.approx(0.07) and err.value.code == NON_FINITE
