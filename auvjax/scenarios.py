@@ -45,7 +45,8 @@ from auvjax.errors import UserError
 from auvjax.inputs import VoltageProfile
 from auvjax.vehicle import Vehicle
 
-__all__ = ["Scenario", "ScenarioError", "BUILTIN", "load_scenario", "get_scenario"]
+__all__ = ["Scenario", "ScenarioError", "BUILTIN", "load_scenario", "get_scenario",
+           "format_scenario"]
 
 DEFAULT_DT = 1e-3
 DEFAULT_OUTPUT_DT = 1e-2
@@ -355,3 +356,38 @@ def get_scenario(name_or_path: str, vehicle: Vehicle) -> Scenario:
         )
     return load_scenario(path, vehicle)
 
+
+
+def _toml_number(x: float) -> str:
+    return repr(float(x)) if math.isfinite(x) else "nan"
+
+
+def format_scenario(sc: Scenario, with_dt: bool = False) -> str:
+    """A scenario as the TOML text :func:`load_scenario` reads (voltage breakpoints by thruster
+    number, the initial state, no ESC commands); ``dt`` only when ``with_dt``, so that the
+    commands choose the step (``--dt auto``)."""
+    if sc.commands:
+        raise ScenarioError(f"scenario {sc.name!r}: ESC commands cannot be written as "
+                            "voltages")
+    lines = [f"name = {_toml_string(sc.name)}"]
+    if sc.description:
+        lines.append(f"description = {_toml_string(sc.description)}")
+    lines.append(f"duration = {_toml_number(sc.duration)}")
+    if with_dt:
+        lines.append(f"dt = {_toml_number(sc.dt)}")
+    lines.append(f"output_dt = {_toml_number(sc.output_dt)}")
+    lines.append("")
+    lines.append("[voltages]")
+    for k, pts in sorted(sc.voltages.items()):
+        body = ", ".join(f"[{_toml_number(t)}, {_toml_number(v)}]" for t, v in pts)
+        lines.append(f"V{k} = [{body}]")
+    if sc.initial:
+        lines.append("")
+        lines.append("[initial]")
+        lines += [f"{k} = {_toml_number(v)}" for k, v in sc.initial.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _toml_string(text: str) -> str:
+    out = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ")
+    return f'"{out}"'

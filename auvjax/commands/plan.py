@@ -1,14 +1,23 @@
-"""``auvjax plan [VEHICLE] --free SPEC --sensors SUITE --evaluate RUNS [--report plan.json]``
+"""``auvjax plan``: design a tank test, or predict what given runs will identify.
 
-What a tank experiment will identify, before the vehicle gets wet: the runs (``--evaluate``:
-the standard identification manoeuvres ``dive``, ``surge``, ``turn``, ``zigzag`` of
-``auvjax make-logs``, or scenario TOML files), logged by a sensor suite (``--sensors``: a
-shipped name or a suite TOML), simulated with the vehicle file's values; printed and written
+Planning (``--tank``): ``auvjax plan VEHICLE --free SPEC --sensors SUITE --tank LxWxD --runs 4
+--duration 30 --out plan/`` optimises each run's thruster voltages (piecewise linear on a knot
+grid, |V| <= ``--vmax``, from rest at ``--start``) for the most information about the free
+coefficients (``--criterion`` D, A or worst), keeping the predicted path inside the tank less
+``--tank-margin`` and the roll and pitch below ``--attitude-limit``, also at coefficients
+``--spread`` away from the vehicle file's (:mod:`auvjax.design.experiment`). It writes
+``plan/run1.toml``, ... (scenarios ``auvjax simulate`` takes), ``plan/report.json`` and
+``plan/report.md`` (per coefficient the predicted relative standard error of the plan and of
+the standard dive, surge, turn and zigzag with the same sensors and total duration, the
+criteria, the margins) and the figures ``inputs.png``, ``paths.png``, ``errors.png``.
+
+Prediction only (``--evaluate RUNS``): the runs (the standard identification manoeuvres
+``dive``, ``surge``, ``turn``, ``zigzag`` of ``auvjax make-logs``, or scenario TOML files),
+logged by the suite and simulated with the vehicle file's values; printed and written
 (``--report``): per free value the predicted standard error, relative standard error,
 identifiability and why not, the correlations beyond the threshold, and the design criteria
 (D: log det of the information, A: trace of the covariance, the largest relative standard
-error). :mod:`auvjax.design.planning` says how. The optimisation of the inputs themselves
-(``--runs``, ``--tank``) is not built yet (issue 13).
+error). :mod:`auvjax.design.planning` says how.
 """
 
 from __future__ import annotations
@@ -33,16 +42,50 @@ def register(sub) -> None:
     p.add_argument("--sensors", required=True, metavar="SUITE",
                    help="sensor suite: a shipped name (typical, ahrs-dvl-tach, gyro-current, "
                    "full, camera-tach-current, usbl-gyro) or a suite TOML file")
-    p.add_argument("--evaluate", required=True, metavar="RUNS",
-                   help="the runs: comma list of dive, surge, turn, zigzag (make-logs' "
-                   "manoeuvres) and scenario TOML files")
+    p.add_argument("--evaluate", metavar="RUNS",
+                   help="predict only, for these runs: comma list of dive, surge, turn, zigzag "
+                   "(make-logs' manoeuvres) and scenario TOML files")
     p.add_argument("--report", help="JSON report to write")
     p.add_argument("--rse-threshold", type=float, default=0.02,
                    help="largest relative std error of an identifiable value (default 0.02)")
     p.add_argument("--corr-threshold", type=float, default=0.95,
                    help="largest |correlation| of an identifiable value (default 0.95)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    _register_planning(p)
     p.set_defaults(func=run)
+
+
+def _register_planning(p) -> None:
+    g = p.add_argument_group("planning (--tank)")
+    g.add_argument("--tank", metavar="LxWxD", help="plan runs in a tank of this size [m], "
+                   "e.g. 20x8x4")
+    g.add_argument("--start", metavar="X,Y,Z", help="where every run starts, from rest, heading "
+                   "along the length [m] (default: the tank's centre)")
+    g.add_argument("--tank-margin", type=float, default=0.5, metavar="M",
+                   help="distance the path keeps from walls, floor and surface (default 0.5 m)")
+    g.add_argument("--runs", type=int, default=4, help="number of runs (default 4)")
+    g.add_argument("--duration", type=float, default=30.0, help="length of each run [s] "
+                   "(default 30)")
+    g.add_argument("--knot-dt", type=float, default=2.5, metavar="S",
+                   help="interval of the voltage knots [s] (default 2.5)")
+    g.add_argument("--vmax", type=float, default=12.0, metavar="V",
+                   help="largest |voltage| of a thruster (default 12 V, the seed's)")
+    g.add_argument("--criterion", default="D", choices=("D", "A", "worst"),
+                   help="D: log det of the information (default), A: sum of squared relative "
+                   "std errors, worst: the largest relative std error")
+    g.add_argument("--robust", type=int, default=0, metavar="N",
+                   help="average the criterion over N coefficient draws within --spread")
+    g.add_argument("--spread", type=float, default=0.3,
+                   help="relative spread of the coefficient draws the tank constraints also "
+                   "hold at (default 0.3: the truth up to 30%% away)")
+    g.add_argument("--attitude-limit", type=float, default=30.0, metavar="DEG",
+                   help="largest |roll| and |pitch| on the path (default 30 deg)")
+    g.add_argument("--iterations", type=int, default=40,
+                   help="optimiser iterations (default 40)")
+    g.add_argument("--starts", type=int, default=8,
+                   help="random designs screened per run (default 8)")
+    g.add_argument("--seed", type=int, default=0, help="random starts and draws (default 0)")
+    g.add_argument("--out", metavar="DIR", help="folder for the run TOMLs, report and figures")
 
 
 def _runs(vehicle, spec: str):
@@ -68,21 +111,36 @@ def _runs(vehicle, spec: str):
 
 def run(args: argparse.Namespace) -> int:
     from auvjax.errors import UserError
-    from auvjax.io import atomic_write_text
-    from identification.parameters import ParameterSpace
-    from auvjax.design.planning import predict
-    from identification.sensors import load_sensors
 
-    t0 = time.perf_counter()
+    if (args.tank is None) == (args.evaluate is None):
+        raise UserError("plan: give --tank (and --out) to design runs, or --evaluate RUNS to "
+                        "predict what given runs identify")
     if not (0 < args.rse_threshold and math.isfinite(args.rse_threshold)
             and 0 < args.corr_threshold <= 1):
         raise UserError("--rse-threshold must be > 0 and --corr-threshold in (0, 1]")
-    vehicle = common.load_vehicle_with_overrides(args.vehicle, [])
+    return _evaluate(args) if args.evaluate is not None else _plan(args)
+
+
+def _suite(args, vehicle):
+    from auvjax.errors import UserError
+    from identification.sensors import load_sensors
+
     suite = load_sensors(args.sensors, vehicle.n_thrusters, "free", base_rate=100.0)
     for name, s in suite.items():
         if not s.noise > 0:
             raise UserError(f"--sensors {args.sensors}: channels.{name}.noise: 0 gives an "
                             "infinite weight; give the sensor's standard deviation")
+    return suite
+
+
+def _evaluate(args) -> int:
+    from auvjax.design.planning import predict
+    from auvjax.io import atomic_write_text
+    from identification.parameters import ParameterSpace
+
+    t0 = time.perf_counter()
+    vehicle = common.load_vehicle_with_overrides(args.vehicle, [])
+    suite = _suite(args, vehicle)
     runs = _runs(vehicle, args.evaluate)
     ParameterSpace(vehicle, args.free, tie=args.tie or None)  # --free checked before compute
     common.check_outputs([("--report", args.report)],
@@ -98,6 +156,116 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"wrote {args.report}")
     return 0
+
+
+def _plan_inputs(args, vehicle):
+    """Every planning input checked, before any compute: (tank, grid, settings, model)."""
+    from auvjax.design.experiment import ExperimentModel, InputGrid, PlanSettings, parse_tank
+    from auvjax.errors import UserError
+
+    if args.out is None:
+        raise UserError("plan --tank: --out DIR is required (the run files, report, figures)")
+    if args.report:
+        raise UserError("plan --tank writes DIR/report.json; --report is for --evaluate")
+    tank = parse_tank(args.tank, args.start, args.tank_margin)
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
+    grid = InputGrid(float(args.duration), float(args.knot_dt), float(args.vmax),
+                     vehicle.n_thrusters)
+    grid.check()
+    ps = PlanSettings(runs=args.runs, criterion=args.criterion, iterations=args.iterations,
+                      starts=args.starts, robust=args.robust, spread=args.spread,
+                      attitude_limit_deg=args.attitude_limit, seed=args.seed)
+    ps.check()
+    em = ExperimentModel(vehicle, args.free, _suite(args, vehicle), grid, tie=args.tie or None)
+    common.check_output_folder("--out", args.out)
+    return tank, grid, ps, em
+
+
+def _plan(args) -> int:
+    from auvjax.design.experiment import optimize_inputs
+
+    t0 = time.perf_counter()
+    vehicle = common.load_vehicle_with_overrides(args.vehicle, [])
+    tank, grid, ps, em = _plan_inputs(args, vehicle)
+    common.enable_compilation_cache()
+    say = (lambda m: None) if args.quiet else \
+        (lambda m: print(f"[{time.perf_counter() - t0:6.1f} s] {m}", flush=True))
+    res = optimize_inputs(em, tank, ps, progress=say)
+    runs, standard = _plan_scenarios(res, grid, tank, ps, vehicle)
+    say("predicting the plan and the standard manoeuvres with the fit's own information")
+    plan_pred, std_pred = _predict_both(args, vehicle, em, runs, standard)
+    _write_plan(args, vehicle, tank, grid, ps, res, runs, standard, plan_pred, std_pred)
+    if not args.quiet:
+        print(summary(plan_pred, vehicle, runs, args))
+        print(f"standard manoeuvres ({', '.join(r.name for r in standard)}): largest relative "
+              f"std error {100 * std_pred.worst_rse:.3g}%, D {std_pred.log_det:.5g}; the "
+              f"plan: {100 * plan_pred.worst_rse:.3g}%, D {plan_pred.log_det:.5g}")
+        print(f"wrote {args.out}/ (run1.toml ... run{ps.runs}.toml, report.md, report.json, "
+              f"figures) in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+def _plan_scenarios(res, grid, tank, ps, vehicle):
+    """The plan's runs as scenarios (from rest at the start point) and the standard
+    manoeuvres with the same total duration."""
+    from auvjax.scenarios import Scenario
+    from identification import synthetic
+
+    s = tank.start_point()
+    runs = [Scenario(f"run{r + 1}", grid.duration, grid.breakpoints(res.volts[r]),
+                     initial={"x": s[0], "y": s[1], "z": s[2]},
+                     description=f"planned run {r + 1} of {ps.runs} (auvjax plan, criterion "
+                     f"{ps.criterion}, seed {ps.seed})")
+            for r in range(ps.runs)]
+    each = ps.runs * grid.duration / len(synthetic.SCENARIOS)
+    standard = [synthetic.SCENARIOS[n].with_times(duration=each) for n in synthetic.SCENARIOS]
+    return runs, standard
+
+
+def _predict_both(args, vehicle, em, runs, standard):
+    from auvjax.design.planning import predict
+
+    kw = dict(tie=args.tie or None, rse_threshold=args.rse_threshold,
+              corr_threshold=args.corr_threshold)
+    return (predict(vehicle, runs, args.free, em.suite, **kw),
+            predict(vehicle, standard, args.free, em.suite, **kw))
+
+
+def _write_plan(args, vehicle, tank, grid, ps, res, runs, standard, plan_pred, std_pred):
+    """The run TOMLs, the figures, then the report (each file whole or not at all)."""
+    import shlex
+    import sys
+    from pathlib import Path
+
+    from auvjax.design import plan_plots
+    from auvjax.design.plan_report import plan_report, report_markdown
+    from auvjax.io import atomic_path, atomic_write_text
+    from auvjax.scenarios import format_scenario
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for sc in runs:
+        atomic_write_text(out / f"{sc.name}.toml", format_scenario(sc))
+        files.append(f"{sc.name}.toml")
+    names = [e.name for e in plan_pred.estimates]
+    rse = {e.name: e.relative_std_error for e in std_pred.estimates}
+    figures = {"inputs.png": lambda p: plan_plots.plot_inputs(p, res, vehicle.thruster_names),
+               "paths.png": lambda p: plan_plots.plot_paths(p, res, tank),
+               "errors.png": lambda p: plan_plots.plot_errors(
+                   p, names, [e.relative_std_error for e in plan_pred.estimates],
+                   [rse[n] for n in names], args.rse_threshold)}
+    for name, draw in figures.items():
+        with atomic_path(out / name) as tmp:
+            draw(tmp)
+    rep = plan_report(res, plan_pred, std_pred, vehicle=vehicle, free=args.free,
+                      sensors=args.sensors, tank=tank, settings=ps, grid=grid,
+                      run_files=files, standard_runs=[r.name for r in standard])
+    command = "auvjax plan " + " ".join(shlex.quote(a) for a in sys.argv[2:]) \
+        if len(sys.argv) > 2 else "auvjax plan"
+    atomic_write_text(out / "report.json", json.dumps(rep, indent=1) + "\n")
+    atomic_write_text(out / "report.md", report_markdown(rep, list(figures), command))
 
 
 def summary(pr, vehicle, runs, args) -> str:

@@ -1,0 +1,554 @@
+"""Optimal tank-test inputs: thruster voltages chosen for the most information per run.
+
+The design problem (issue 13): R runs of fixed length, each from rest at a start point in a
+tank; each thruster's voltage is piecewise linear on a knot grid (0 V at t = 0, |V| <= vmax);
+the logs are sampled by a sensor suite (:mod:`identification.sensors`). The information of
+the free coefficients is the Gauss-Newton (Fisher) information of the weighted residuals that
+``auvjax fit`` minimises, in the fitted variables (log of each coefficient: the information's
+inverse is the relative covariance), with each run's initial pose and velocities free as
+nuisance (marginalised: the Schur complement), the same as :func:`auvjax.design.planning.predict`
+computes from simulated logs. Everything here is traceable: the criterion is differentiable in
+the knots (reverse mode over the forward-mode sensitivities), and the optimiser is gradient
+descent (Adam) with a batched multistart over random designs.
+
+Criteria: ``D`` (log det of the information, maximised), ``A`` (trace of the relative
+covariance, minimised), ``worst`` (the largest relative standard error, as a smooth maximum).
+Constraints, on the predicted path at the planning values and, with ``robust``, at coefficient
+values drawn around them: the vehicle inside the tank's box less a margin, |roll| and |pitch|
+below a limit; enforced by a quadratic penalty that grows until they hold.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from auvjax import integrate
+from auvjax import state as st
+from auvjax.errors import UserError
+from auvjax.vehicle import Vehicle
+from identification.objective import FreeModel
+from identification.parameters import ParameterSpace
+from identification.sensors import Sensor, expand_sensors
+from identification.statistics import covariance
+
+__all__ = ["Tank", "InputGrid", "ExperimentModel", "PlanSettings", "PlanResult", "parse_tank",
+           "optimize_inputs", "criterion_value", "relative_std_errors", "path_margins",
+           "coefficient_draws", "DesignObjective"]
+
+CRITERIA = ("D", "A", "worst")
+NUISANCE = ("x", "y", "z", "phi", "theta", "psi",
+            "xdot", "ydot", "zdot", "phidot", "thetadot", "psidot")
+
+
+@dataclass(frozen=True)
+class Tank:
+    """A tank as a box, and where each run starts in it.
+
+    Coordinates (the vehicle's inertial frame, model.md: x forward along the tank's length,
+    y to starboard across it, z down): the tank spans 0..length, 0..width, 0..depth (z = 0 the
+    surface); every run starts at ``start`` at rest, heading along +x.
+
+    Attributes:
+        length, width, depth: [m].
+        start: (x, y, z) of the start point [m]; default the tank's centre.
+        margin: the distance the predicted path keeps from every wall, the floor and the
+            surface [m].
+    """
+
+    length: float
+    width: float
+    depth: float
+    start: tuple | None = None
+    margin: float = 0.5
+
+    def start_point(self) -> tuple[float, float, float]:
+        if self.start is not None:
+            return tuple(float(s) for s in self.start)
+        return (0.5 * self.length, 0.5 * self.width, 0.5 * self.depth)
+
+    def box(self) -> np.ndarray:
+        """(3, 2): the allowed displacement from the start point, (lo, hi) per axis [m]."""
+        s = self.start_point()
+        size = (self.length, self.width, self.depth)
+        return np.array([[self.margin - s[i], size[i] - self.margin - s[i]] for i in range(3)])
+
+    def check(self) -> None:
+        for name in ("length", "width", "depth"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise UserError(f"--tank: {name} must be a positive number of metres, got {v!r}")
+        if not (math.isfinite(self.margin) and self.margin >= 0):
+            raise UserError(f"--tank-margin must be >= 0, got {self.margin!r}")
+        lo, hi = self.box().T
+        if np.any(lo >= 0) or np.any(hi <= 0):
+            s = self.start_point()
+            raise UserError(f"--start {s[0]:g},{s[1]:g},{s[2]:g}: closer than the margin "
+                            f"{self.margin:g} m to a wall, the floor or the surface of the "
+                            f"{self.length:g} x {self.width:g} x {self.depth:g} m tank")
+
+
+def parse_tank(text: str, start: str | None = None, margin: float = 0.5) -> Tank:
+    """``LxWxD`` (metres) and an optional ``X,Y,Z`` start point -> :class:`Tank` (checked)."""
+    parts = text.lower().replace(" ", "").split("x")
+    try:
+        dims = [float(p) for p in parts]
+    except ValueError:
+        dims = []
+    if len(dims) != 3:
+        raise UserError(f"--tank {text!r}: expected LENGTHxWIDTHxDEPTH in metres, e.g. 20x8x4")
+    st_pt = None
+    if start is not None:
+        try:
+            st_pt = tuple(float(p) for p in start.split(","))
+        except ValueError:
+            st_pt = ()
+        if len(st_pt) != 3 or not all(math.isfinite(v) for v in st_pt):
+            raise UserError(f"--start {start!r}: expected X,Y,Z in metres")
+    tank = Tank(*dims, start=st_pt, margin=float(margin))
+    tank.check()
+    return tank
+
+
+@dataclass(frozen=True)
+class InputGrid:
+    """Piecewise-linear voltages on a knot grid: knots at 0, h, 2h, ..., duration.
+
+    The voltage at t = 0 is 0 (every run starts at rest); the others are free within
+    [-vmax, vmax] through V = vmax tanh(a) (a unconstrained). ``hold`` thrusters (0-based) stay
+    at 0 V.
+    """
+
+    duration: float
+    knot_dt: float
+    vmax: float
+    n_thrusters: int
+    hold: tuple = ()
+
+    @property
+    def times(self) -> np.ndarray:
+        n = int(round(self.duration / self.knot_dt))
+        return np.linspace(0.0, self.duration, n + 1)
+
+    @property
+    def n_knots(self) -> int:
+        return len(self.times)
+
+    def check(self) -> None:
+        n = self.duration / self.knot_dt
+        if not (self.knot_dt > 0 and abs(n - round(n)) < 1e-9 * max(n, 1) and round(n) >= 1):
+            raise UserError(f"--knot-dt {self.knot_dt:g} s does not divide the run's "
+                            f"{self.duration:g} s into a whole number of intervals")
+        if not (math.isfinite(self.vmax) and self.vmax > 0):
+            raise UserError(f"--vmax must be a positive voltage, got {self.vmax!r}")
+
+    def volts(self, a):
+        """Knot voltages (K, n) from the free values a (K - 1, n)."""
+        v = self.vmax * jnp.tanh(a)
+        if self.hold:
+            keep = np.ones(self.n_thrusters)
+            keep[list(self.hold)] = 0.0
+            v = v * keep
+        return jnp.concatenate([jnp.zeros((1, self.n_thrusters), v.dtype), v], axis=0)
+
+    def interpolation(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Matrices (N + 1, K) and (N, K) giving the voltages at every step's start and middle
+        from the knot voltages (linear interpolation is linear in the knot values)."""
+        n_steps = int(round(self.duration / dt))
+        eye = np.eye(self.n_knots)
+        tk = self.times
+        i = np.arange(n_steps + 1, dtype=np.float64)
+
+        def at(t):
+            return np.stack([np.interp(t, tk, eye[j]) for j in range(self.n_knots)], axis=1)
+
+        return at(i * dt), at((i[:-1] + 0.5) * dt)
+
+    def breakpoints(self, v_knots, digits: int = 3) -> dict[int, tuple]:
+        """{thruster number (1-based): ((t, V), ...)} for a scenario, voltages rounded to
+        ``digits`` decimals (mV: what a thruster driver resolves)."""
+        v = np.round(np.asarray(v_knots, np.float64), digits)
+        return {k + 1: tuple((float(t), float(v[j, k])) for j, t in enumerate(self.times))
+                for k in range(self.n_thrusters)}
+
+
+@dataclass
+class ExperimentModel:
+    """The traceable pieces of the design problem for one vehicle, suite and free set.
+
+    ``information(a_run)`` gives one run's marginalised information (P, P) and its path;
+    every function here is built once and reused (compiled on first call).
+    """
+
+    vehicle: Vehicle
+    free: object
+    suite: Mapping[str, Sensor]
+    grid: InputGrid
+    dt: float = 0.01
+    rate: float = 100.0
+    tie: object = None
+    space: ParameterSpace = field(init=False)
+
+    def __post_init__(self):
+        self.space = ParameterSpace(self.vehicle, self.free, tie=self.tie)
+        n = self.vehicle.n_thrusters
+        self.model = FreeModel(self.vehicle)
+        sensors = expand_sensors(self.suite, range(n))
+        avail = set(self.model.channels_available())
+        self.channels = [c for c in sensors if c in avail]
+        unknown = [c for c in sensors if c not in avail]
+        if unknown:
+            raise UserError(f"--sensors: channel(s) {', '.join(unknown)} cannot be predicted "
+                            "for a free run")
+        steps = int(round(self.duration / self.dt))
+        self.n_steps = steps
+        # weights (C, T): 1/sigma at the samples each sensor takes, 0 elsewhere
+        t = np.arange(steps + 1) * self.dt
+        w = np.zeros((len(self.channels), steps + 1))
+        for i, c in enumerate(self.channels):
+            stride = 1.0 / (sensors[c].rate * self.dt)  # steps between two samples
+            if abs(stride - round(stride)) > 1e-9 or round(stride) < 1:
+                raise UserError(f"--sensors: {c} at {sensors[c].rate:g} Hz is not sampled on "
+                                f"the {self.dt:g} s step")
+            w[i, ::round(stride)] = 1.0 / sensors[c].noise
+        self.weights = jnp.asarray(w)
+        self.times = t
+        W_full, W_half = self.grid.interpolation(self.dt)
+        self.W_full, self.W_half = jnp.asarray(W_full), jnp.asarray(W_half)
+        names = st.names(n)
+        self.nuisance_index = np.array([names.index(q) for q in NUISANCE])
+        self.x_rest = jnp.zeros(st.size(n))
+        self.theta0 = jnp.asarray(self.space.theta0())
+
+    @property
+    def duration(self) -> float:
+        return self.grid.duration
+
+    def _channels(self, vehicle, theta, q, v_knots):
+        """Weighted channels (C, T) of the run at coefficients theta and nuisance q."""
+        veh = self.space.apply(vehicle, theta)
+        x0 = self.x_rest.at[self.nuisance_index].add(q)
+        v_full = self.W_full @ v_knots
+        v_half = self.W_half @ v_knots
+        xs, _ = integrate.rollout(veh, x0, v_full, v_half, jnp.asarray(self.dt), 1,
+                                  checkpoint=True, stage_loop=True)
+        y = self.model.channels(veh, xs, v_full, self.channels)
+        return y * self.weights, xs
+
+    def run_information(self, vehicle, theta, v_knots):
+        """(S (P, P), xs (T, S)): the run's information with the nuisance marginalised, and its
+        states."""
+        q0 = jnp.zeros(len(NUISANCE))
+
+        def f(th, q):
+            return self._channels(vehicle, th, q, v_knots)
+
+        (Jt, Jq), xs = jax.jacfwd(f, argnums=(0, 1), has_aux=True)(theta, q0)
+        P, Q = Jt.shape[-1], Jq.shape[-1]
+        Jt = Jt.reshape(-1, P)
+        Jq = Jq.reshape(-1, Q)
+        Ftt, Ftq, Fqq = Jt.T @ Jt, Jt.T @ Jq, Jq.T @ Jq
+        ridge = 1e-12 * jnp.trace(Fqq) * jnp.eye(Q)
+        S = Ftt - Ftq @ jnp.linalg.solve(Fqq + ridge, Ftq.T)
+        return S, xs
+
+    def paths(self, vehicle, theta, v_knots):
+        """States (T, S) of one run, without sensitivities (for the constraints)."""
+        veh = self.space.apply(vehicle, theta)
+        v_full = self.W_full @ v_knots
+        v_half = self.W_half @ v_knots
+        xs, _ = integrate.rollout(veh, self.x_rest, v_full, v_half, jnp.asarray(self.dt), 1,
+                                  checkpoint=True, stage_loop=True)
+        return xs
+
+
+def criterion_value(F, kind: str, temperature: float = 0.05):
+    """The design criterion to minimise from the information F (P, P) in log variables:
+    D: -log det F; A: trace F^-1 (sum of squared relative standard errors); worst: a smooth
+    maximum of the relative standard errors (log-sum-exp with relative ``temperature``)."""
+    P = F.shape[0]
+    Fr = F + 1e-12 * jnp.trace(F) / P * jnp.eye(P)
+    if kind == "D":
+        return -jnp.linalg.slogdet(Fr)[1]
+    cov = jnp.linalg.inv(Fr)
+    var = jnp.diagonal(cov)
+    if kind == "A":
+        return jnp.sum(var)
+    rse = jnp.sqrt(jnp.maximum(var, 1e-300))
+    top = jax.lax.stop_gradient(jnp.max(rse))
+    return top * (1.0 + temperature * jax.nn.logsumexp((rse / top - 1.0) / temperature))
+
+
+def relative_std_errors(F) -> np.ndarray:
+    """sqrt(diag(F^-1)) in log variables: the relative standard errors, with the fit's handling
+    of unconstrained directions (:func:`identification.statistics.covariance`: infinite)."""
+    return np.sqrt(np.diag(covariance(np.asarray(F))))
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    """How :func:`optimize_inputs` searches.
+
+    Attributes:
+        runs: number of runs (each its own knot profile).
+        criterion: ``D`` (default), ``A`` or ``worst`` (see :func:`criterion_value`).
+        iterations: sweeps of block-coordinate descent (an Adam step on each run's knots);
+            0 keeps the best random starts.
+        starts: random designs screened per run (their criterion and penalty, no gradient).
+        learning_rate: Adam's step in the knots' free values (V = vmax tanh a).
+        attitude_limit_deg: the largest |roll| and |pitch| allowed on the path.
+        robust: coefficient draws the criterion is averaged over (0: the planning values).
+        spread: the draws' relative spread: log-uniform within x/(1 + spread), and the
+            constraints also hold at ``constraint_draws`` such draws plus the two corners
+            (every coefficient x (1 - spread) and x (1 + spread)).
+        penalty: the constraint penalty's initial weight; it grows x 4 while the path breaks
+            a constraint at a check (every ``check_every`` iterations).
+        seed: the random starts and draws.
+    """
+
+    runs: int = 4
+    criterion: str = "D"
+    iterations: int = 60
+    starts: int = 8
+    learning_rate: float = 0.05
+    attitude_limit_deg: float = 30.0
+    robust: int = 0
+    spread: float = 0.3
+    constraint_draws: int = 6
+    penalty: float = 10.0
+    check_every: int = 10
+    seed: int = 0
+
+    def check(self) -> None:
+        if self.criterion not in CRITERIA:
+            raise UserError(f"--criterion {self.criterion!r}: expected one of "
+                            f"{', '.join(CRITERIA)}")
+        for name in ("runs", "starts"):
+            if getattr(self, name) < 1:
+                raise UserError(f"--{name}: must be at least 1, got {getattr(self, name)}")
+        if self.iterations < 0:
+            raise UserError(f"--iterations: must be >= 0 (0: the best random start), got "
+                            f"{self.iterations}")
+        if self.robust < 0 or self.constraint_draws < 0:
+            raise UserError("--robust and the constraint draws must be >= 0")
+        if not 0 <= self.spread < 1:
+            raise UserError(f"--spread must be in [0, 1), got {self.spread!r}")
+        if not 0 < self.attitude_limit_deg < 89:
+            raise UserError(f"--attitude-limit must be in (0, 89) deg, got "
+                            f"{self.attitude_limit_deg!r}")
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """The optimised inputs and what they are predicted to give.
+
+    Attributes:
+        volts: knot voltages (R, K, n); times: the knots (K,) [s].
+        information: the coefficients' information (P, P) at the planning values.
+        rse: predicted relative standard errors (P,); names: the free values.
+        criterion: the criterion's value (see :func:`criterion_value`).
+        history: per iteration (criterion, penalty, largest violation [m or rad]).
+        paths: states (R, T, S) at the planning values; t: their times.
+        margins: per run, the least distance to the tank's walls, floor and surface over the
+            path [m] at the planning values, and the same over every constraint draw.
+        attitude: per run, the largest |roll| and |pitch| [deg] (planning values).
+    """
+
+    volts: np.ndarray
+    times: np.ndarray
+    information: np.ndarray
+    rse: np.ndarray
+    names: list
+    criterion: float
+    history: list
+    paths: np.ndarray
+    t: np.ndarray
+    margins: np.ndarray
+    margins_draws: np.ndarray
+    attitude: np.ndarray
+    seconds: float
+
+
+def coefficient_draws(space: ParameterSpace, n: int, spread: float, seed: int,
+                      corners: bool) -> np.ndarray:
+    """Fitted-variable values (n [+ 2], P) of coefficients drawn log-uniformly within
+    x/(1 + spread) around the planning values (for log-transformed values; others move by the
+    same relative amount), with the two corners first when ``corners``."""
+    theta0 = np.asarray(space.theta0())
+    vals0 = np.asarray(space.values(theta0))
+    rng = np.random.default_rng(seed)
+    facs = []
+    if corners:
+        facs += [np.full(space.n, 1.0 - spread), np.full(space.n, 1.0 + spread)]
+    for _ in range(n):
+        facs.append(np.exp(rng.uniform(-1, 1, space.n) * math.log1p(spread)))
+    out = [space.theta_of({nm: vals0[i] * f[i] for i, nm in enumerate(space.names)})
+           for f in facs]
+    return np.asarray(out).reshape(len(facs), space.n)
+
+
+class DesignObjective:
+    """The compiled pieces of one design problem, per run (one program whatever the number of
+    runs): a run's information and constraint penalty (screening), and the value and gradient
+    of the criterion in that run's knots with the other runs' information held."""
+
+    def __init__(self, em: ExperimentModel, tank: Tank, ps: PlanSettings):
+        self.em, self.tank, self.ps = em, tank, ps
+        box = jnp.asarray(tank.box())
+        lim = math.radians(ps.attitude_limit_deg)
+        grid = em.grid
+        veh = em.vehicle
+        thetas = jnp.asarray(coefficient_draws(em.space, ps.robust, ps.spread, ps.seed + 1,
+                                               corners=False)) if ps.robust else \
+            em.theta0[None]
+        draws = jnp.asarray(coefficient_draws(em.space, ps.constraint_draws, ps.spread,
+                                              ps.seed + 2, corners=ps.spread > 0))
+        self.draws = draws
+        dt = em.dt
+
+        def violation(xs):
+            pos = xs[..., st.POS]
+            ang = xs[..., st.ANGLES][..., :2]
+            lead = (1,) * (pos.ndim - 1)
+            lo, hi = box[:, 0].reshape(lead + (3,)), box[:, 1].reshape(lead + (3,))
+            over = jnp.maximum(pos - hi, 0.0) + jnp.maximum(lo - pos, 0.0)
+            tilt = jnp.maximum(jnp.abs(ang) - lim, 0.0) / lim  # 1: the limit exceeded by 100%
+            return jnp.concatenate([over, tilt], axis=-1)
+
+        def penalty(v, xs0):
+            xs = jax.vmap(lambda th: em.paths(veh, th, v))(draws) if draws.shape[0] else \
+                xs0[None]
+            viol = jnp.concatenate([violation(xs0)[None], violation(xs)], axis=0)
+            return jnp.sum(viol * viol) * dt, jnp.max(viol)
+
+        def run(a, F_rest, mu):
+            v = grid.volts(a)
+            Ss, xss = jax.vmap(lambda th: em.run_information(veh, th, v))(thetas)
+            c = jnp.mean(jax.vmap(lambda S: criterion_value(F_rest + S, ps.criterion))(Ss))
+            p, vmax = penalty(v, xss[0])
+            return c + mu * p, (c, p, vmax, Ss[0])
+
+        self.value_and_grad = jax.jit(jax.value_and_grad(run, has_aux=True))
+
+        def screen(a, F_rest, mu):
+            v = grid.volts(a)
+            S, xs0 = em.run_information(veh, em.theta0, v)
+            p, vmax = penalty(v, xs0)
+            c = criterion_value(F_rest + S, ps.criterion)
+            return c + mu * p, c, vmax, S
+
+        self.screen = jax.jit(screen)
+        self.states = jax.jit(lambda a: jax.vmap(lambda th: em.paths(veh, th, grid.volts(a)))(
+            jnp.concatenate([em.theta0[None], draws])))
+
+
+class _Adam:
+    """Adam on one run's knots (state kept between the visits of block-coordinate descent)."""
+
+    def __init__(self, a, lr):
+        self.a, self.lr = a, lr
+        self.m = jnp.zeros_like(a)
+        self.v = jnp.zeros_like(a)
+        self.i = 0
+
+    def step(self, g):
+        b1, b2 = 0.9, 0.999
+        self.i += 1
+        self.m = b1 * self.m + (1 - b1) * g
+        self.v = b2 * self.v + (1 - b2) * g * g
+        mh = self.m / (1 - b1 ** self.i)
+        vh = self.v / (1 - b2 ** self.i)
+        self.a = self.a - self.lr * mh / (jnp.sqrt(vh) + 1e-8)
+
+
+def _random_design(rng, shape):
+    """Knot values of a random start: voltages of random sign and size at every knot."""
+    return jnp.asarray(rng.normal(0.0, 0.8, shape))
+
+
+def optimize_inputs(em: ExperimentModel, tank: Tank, ps: PlanSettings,
+                    progress=print, objective: DesignObjective | None = None) -> PlanResult:
+    """The runs' knot voltages that optimise the criterion within the tank (see module).
+
+    Runs are chosen one after another from ``starts`` random designs each (the one that adds
+    most to the runs before it, penalty included), then improved by block-coordinate descent:
+    ``iterations`` sweeps, each an Adam step on every run's knots with the others' information
+    held. The information carries a weak prior (relative standard error 100% on every free
+    value) so that the first run's criterion is finite. ``objective``: the compiled pieces
+    of an earlier call with the same model, tank and settings (reused, not compiled again).
+    """
+    import time
+
+    t0 = time.perf_counter()
+    ps.check()
+    tank.check()
+    obj = objective if objective is not None else DesignObjective(em, tank, ps)
+    grid = em.grid
+    P = em.space.n
+    prior = jnp.eye(P)
+    rng = np.random.default_rng(ps.seed)
+    shape = (grid.n_knots - 1, em.vehicle.n_thrusters)
+    mu = ps.penalty
+    A, S = [], []
+    for r in range(ps.runs):
+        F_rest = prior + sum(S, jnp.zeros((P, P)))
+        best = None
+        for j in range(ps.starts):
+            a = _random_design(rng, shape)
+            val, c, vmax, Sj = obj.screen(a, F_rest, mu)
+            if best is None or float(val) < best[0]:
+                best = (float(val), a, Sj, float(c), float(vmax))
+        A.append(best[1])
+        S.append(best[2])
+        if progress:
+            progress(f"run {r + 1}/{ps.runs}: best of {ps.starts} random starts: criterion "
+                     f"{best[3]:.5g}, largest constraint violation {best[4]:.3g}")
+    opt = [_Adam(a, ps.learning_rate) for a in A]
+    history = []
+    best = (math.inf, list(A))
+    for it in range(1, ps.iterations + 1):
+        worst_v = 0.0
+        for r in range(ps.runs):
+            F_rest = prior + sum((S[q] for q in range(ps.runs) if q != r), jnp.zeros((P, P)))
+            (val, (c, p, vmax, Sr)), g = obj.value_and_grad(opt[r].a, F_rest, mu)
+            S[r] = Sr
+            worst_v = max(worst_v, float(vmax))
+            if np.all(np.isfinite(np.asarray(g))):
+                opt[r].step(g)
+        c = float(criterion_value(prior + sum(S), ps.criterion))
+        history.append((c, worst_v, mu))
+        rse = relative_std_errors(prior + sum(S))
+        if worst_v <= 0 and c < best[0]:
+            best = (c, [o.a for o in opt])
+        if progress:
+            progress(f"iteration {it}/{ps.iterations}: criterion {c:.5g}, largest predicted "
+                     f"rel. std error {100 * float(np.max(rse)):.3g}%, largest constraint "
+                     f"violation {worst_v:.3g}, penalty weight {mu:g}")
+        if it % ps.check_every == 0 and worst_v > 0:
+            mu *= 4.0
+    A = best[1] if math.isfinite(best[0]) else [o.a for o in opt]
+    outs = [obj.screen(a, jnp.zeros((P, P)), mu) for a in A]
+    F = np.asarray(sum(o[3] for o in outs))
+    xs_all = np.stack([np.asarray(obj.states(a)) for a in A], axis=1)  # (draws, R, T, S)
+    return PlanResult(
+        volts=np.stack([np.asarray(grid.volts(a)) for a in A]), times=grid.times,
+        information=F, rse=relative_std_errors(F), names=list(em.space.names),
+        criterion=float(criterion_value(jnp.asarray(F), ps.criterion)), history=history,
+        paths=xs_all[0], t=em.times, margins=path_margins(xs_all[0], tank),
+        margins_draws=path_margins(xs_all, tank).min(axis=0),
+        attitude=np.degrees(np.abs(xs_all[0][..., st.ANGLES][..., :2]).max(axis=1)),
+        seconds=time.perf_counter() - t0)
+
+
+def path_margins(xs, tank: Tank) -> np.ndarray:
+    """The least distance of each run's path to the walls, floor and surface [m] (..., R):
+    negative where the path leaves the tank. xs (..., R, T, S), displacements from the start."""
+    s = np.asarray(tank.start_point())
+    size = np.array([tank.length, tank.width, tank.depth])
+    p = np.asarray(xs)[..., st.POS] + s
+    return np.minimum(p, size - p).min(axis=(-1, -2))

@@ -1,0 +1,136 @@
+"""The report of a planned tank test: plan vs standard manoeuvres, as a dict and as markdown.
+
+Pure functions of the plan (:class:`auvjax.design.experiment.PlanResult`) and the two
+predictions (:func:`auvjax.design.planning.predict`, the fit's own information: the plan's
+runs and the standard dive, surge, turn and zigzag with the same sensors and total duration);
+the command writes them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["plan_report", "report_markdown", "not_reached"]
+
+
+def _num(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _criteria(pr) -> dict:
+    return {"log_det_information": _num(pr.log_det), "trace_covariance": _num(pr.trace_cov),
+            "largest_relative_std_error": _num(pr.worst_rse)}
+
+
+def _parameters(pr) -> dict:
+    return {e.name: {"value": e.value, "predicted_std_error": _num(e.std_error),
+                     "predicted_relative_std_error": _num(e.relative_std_error),
+                     "identifiable": e.identifiable, "reasons": list(e.reasons)}
+            for e in pr.estimates}
+
+
+def not_reached(plan_pred) -> list[dict]:
+    """The coefficients the plan leaves unidentifiable: the best relative standard error it
+    reaches and why (the fit's verdict: too large an error, or a correlation)."""
+    return [{"name": e.name, "best_relative_std_error": _num(e.relative_std_error),
+             "reason": "; ".join(e.reasons)} for e in plan_pred.estimates if not e.identifiable]
+
+
+def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, settings,
+                grid, run_files: Sequence[str], standard_runs: Sequence[str]) -> dict:
+    """Everything ``plan/report.json`` holds (see the module)."""
+    s = tank.start_point()
+    return {
+        "vehicle": vehicle.name, "free": free, "sensors": sensors,
+        "tank": {"length_m": tank.length, "width_m": tank.width, "depth_m": tank.depth,
+                 "start_m": list(s), "margin_m": tank.margin},
+        "runs": settings.runs, "run_duration_s": grid.duration, "knot_dt_s": grid.knot_dt,
+        "vmax_V": grid.vmax, "criterion": settings.criterion, "seed": settings.seed,
+        "robust_draws": settings.robust, "spread": settings.spread,
+        "attitude_limit_deg": settings.attitude_limit_deg,
+        "plan": {
+            "files": list(run_files),
+            "criteria": _criteria(plan_pred),
+            "parameters": _parameters(plan_pred),
+            "tank_margin_m": [_num(m) for m in result.margins],
+            "tank_margin_over_draws_m": [_num(m) for m in result.margins_draws],
+            "max_abs_roll_deg": [_num(a[0]) for a in result.attitude],
+            "max_abs_pitch_deg": [_num(a[1]) for a in result.attitude],
+            "optimizer_relative_std_errors": {n: _num(r) for n, r in zip(result.names,
+                                                                        result.rse)},
+        },
+        "standard": {"runs": list(standard_runs), "criteria": _criteria(std_pred),
+                     "parameters": _parameters(std_pred)},
+        "not_reached": not_reached(plan_pred),
+        "optimizer": {"seconds": result.seconds, "iterations": len(result.history),
+                      "history": [{"criterion": _num(c), "largest_violation": _num(v),
+                                   "penalty_weight": _num(m)} for c, v, m in result.history]},
+    }
+
+
+def _pct(x) -> str:
+    return "inf" if x is None else f"{100 * x:.3g}%"
+
+
+def report_markdown(rep: dict, figures: Sequence[str], command: str) -> str:
+    """``plan/report.md``: the comparison table, the criteria, the margins, the figures."""
+    t = rep["tank"]
+    robust = (f" averaged over {rep['robust_draws']} coefficient draws"
+              if rep["robust_draws"] else "")
+    L = [f"# Tank-test plan: {rep['vehicle']}", "",
+         f"Written by `{command}`.", "",
+         f"{rep['runs']} runs of {rep['run_duration_s']:g} s in a {t['length_m']:g} m x "
+         f"{t['width_m']:g} m x {t['depth_m']:g} m tank, each from rest at "
+         f"({', '.join(f'{v:g}' for v in t['start_m'])}) m; voltages piecewise linear on "
+         f"{rep['knot_dt_s']:g} s knots within +-{rep['vmax_V']:g} V; sensors "
+         f"`{rep['sensors']}`; criterion {rep['criterion']}{robust}; "
+         f"seed {rep['seed']}. Runs: {', '.join(f'`{f}`' for f in rep['plan']['files'])}.",
+         "", "Predicted relative standard errors (the fit's information, initial pose and "
+         "velocities free), against the standard manoeuvres "
+         f"({', '.join(rep['standard']['runs'])}) with the same sensors and total duration:",
+         "", "| coefficient | value | plan | standard | plan identifiable | standard identifiable |",
+         "| --- | ---: | ---: | ---: | --- | --- |"]
+    sp = rep["standard"]["parameters"]
+    for name, p in rep["plan"]["parameters"].items():
+        q = sp[name]
+        L.append(f"| {name} | {p['value']:.4g} | {_pct(p['predicted_relative_std_error'])} | "
+                 f"{_pct(q['predicted_relative_std_error'])} | "
+                 f"{'yes' if p['identifiable'] else 'no'} | "
+                 f"{'yes' if q['identifiable'] else 'no'} |")
+    pc, sc = rep["plan"]["criteria"], rep["standard"]["criteria"]
+
+    def fmt(x, f):
+        return "n/a" if x is None else format(x, f)
+
+    L += ["", "| criterion | plan | standard |", "| --- | ---: | ---: |",
+          f"| D: log det information | {fmt(pc['log_det_information'], '.5g')} | "
+          f"{fmt(sc['log_det_information'], '.5g')} |",
+          f"| A: trace covariance | {fmt(pc['trace_covariance'], '.3g')} | "
+          f"{fmt(sc['trace_covariance'], '.3g')} |",
+          f"| largest relative std error | {_pct(pc['largest_relative_std_error'])} | "
+          f"{_pct(sc['largest_relative_std_error'])} |", ""]
+    nr = rep["not_reached"]
+    if nr:
+        L.append("Not brought to the identifiability threshold by the plan (the best it "
+                 "reaches, and why):")
+        L += [f"- {d['name']}: {_pct(d['best_relative_std_error'])}; {d['reason']}" for d in nr]
+    else:
+        L.append("Every free coefficient is predicted identifiable with the plan.")
+    L += ["", "Tank margins (least distance to a wall, the floor or the surface over the path) "
+          "and attitude, per run:", "",
+          "| run | margin at the planning values [m] | margin over the coefficient draws [m] "
+          "| max roll [deg] | max pitch [deg] |", "| --- | ---: | ---: | ---: | ---: |"]
+    p = rep["plan"]
+    for i, f in enumerate(p["files"]):
+        L.append(f"| {f} | {p['tank_margin_m'][i]:.3g} | {p['tank_margin_over_draws_m'][i]:.3g} "
+                 f"| {p['max_abs_roll_deg'][i]:.3g} | {p['max_abs_pitch_deg'][i]:.3g} |")
+    L += ["", f"The coefficient draws: every free value x (1 +- {rep['spread']:g}) and "
+          "log-uniform draws within that range. Optimiser: "
+          f"{rep['optimizer']['iterations']} iterations, {rep['optimizer']['seconds']:.0f} s.",
+          ""]
+    L += [f"![{f}]({f})" for f in figures]
+    return "\n".join(L) + "\n"

@@ -1,0 +1,216 @@
+"""Optimal tank-test inputs (auvjax.design.experiment, ``auvjax plan --tank``).
+
+The optimiser's information is checked against the fit's own (``predict``: logs simulated,
+read back and linearised by ``FitProblem``), its gradient in the knots against central
+differences, the tank box and the constraint penalty against hand-made paths, and the
+optimiser against its own screening (the criterion improves, the path stays in the tank).
+"""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from auvjax import load_vehicle
+from auvjax import state as st
+from auvjax.cli import main
+from auvjax.design import experiment as ex
+from auvjax.design.planning import predict
+from auvjax.errors import UserError
+from auvjax.scenarios import Scenario, load_scenario
+from identification.sensors import load_sensors
+
+FREE = "drag.cd,drag.rotational,thrusters.*.gamma,thrusters.*.dbeta"
+SUITE = {"x": (2, 0.02), "y": (2, 0.02), "z": (20, 0.005), "phi": (50, 0.003),
+         "theta": (50, 0.003), "psi": (50, 0.005), "u": (5, 0.005), "v": (5, 0.005),
+         "w": (5, 0.005), "Omega": (20, 1.0)}
+
+
+@pytest.fixture(scope="module")
+def suite_file(tmp_path_factory):
+    p = tmp_path_factory.mktemp("suite") / "tank.toml"
+    p.write_text("[channels]\n" + "".join(f"{c} = {{ rate = {r}, noise = {n} }}\n"
+                                          for c, (r, n) in SUITE.items()))
+    return p
+
+
+@pytest.fixture(scope="module")
+def model(suite_file):
+    veh = load_vehicle("auviking")
+    suite = load_sensors(str(suite_file), 3, "free", base_rate=100.0)
+    grid = ex.InputGrid(6.0, 2.0, 12.0, 3)
+    return ex.ExperimentModel(veh, FREE, suite, grid)
+
+
+@pytest.fixture(scope="module")
+def info(model):
+    return jax.jit(lambda v: model.run_information(model.vehicle, model.theta0, v))
+
+
+def design(model, seed):
+    return jnp.asarray(np.random.default_rng(seed).normal(0, 0.8, (model.grid.n_knots - 1, 3)))
+
+
+def test_information_is_the_fits_own(model, info):
+    """Relative standard errors from the optimiser's information equal predict's (the fit's
+    linearisation of simulated logs) for every coefficient, infinite ones included."""
+    v = model.grid.volts(design(model, 3))
+    S, _ = info(v)
+    mine = ex.relative_std_errors(S)
+    sc = Scenario("r", model.grid.duration, model.grid.breakpoints(v, digits=12))
+    pr = predict(model.vehicle, [sc], FREE, model.suite)
+    theirs = np.array([e.relative_std_error for e in pr.estimates])
+    assert np.array_equal(np.isinf(mine), np.isinf(theirs))
+    fin = np.isfinite(theirs)
+    assert fin.sum() >= 8
+    np.testing.assert_allclose(mine[fin], theirs[fin], rtol=2e-3)
+
+
+def test_knots_and_interpolation(model):
+    g = model.grid
+    assert np.allclose(g.times, [0, 2, 4, 6])
+    a = design(model, 1)
+    v = np.asarray(g.volts(a))
+    assert np.all(v[0] == 0) and np.all(np.abs(v) <= g.vmax)
+    Wf, Wh = g.interpolation(0.01)
+    t = np.arange(601) * 0.01
+    for k in range(3):
+        np.testing.assert_allclose(Wf @ v[:, k], np.interp(t, g.times, v[:, k]), atol=1e-12)
+        np.testing.assert_allclose(Wh @ v[:, k], np.interp(t[:-1] + 0.005, g.times, v[:, k]),
+                                   atol=1e-12)
+
+
+SMALL_TANK = dict(text="6x3x2", margin=0.3)
+SETTINGS = dict(runs=2, iterations=12, starts=3, constraint_draws=1, seed=2)
+
+
+@pytest.fixture(scope="module")
+def objective(model):
+    """The compiled criterion-and-penalty gradient of one run (built once: the slow compile)."""
+    tank = ex.parse_tank(SMALL_TANK["text"], margin=SMALL_TANK["margin"])
+    return ex.DesignObjective(model, tank, ex.PlanSettings(**SETTINGS))
+
+
+@pytest.mark.slow
+def test_design_gradient_matches_finite_differences(model, objective):
+    """d(criterion + penalty)/d(knots) of one run, with another run's information held, by
+    reverse mode over the simulator's forward-mode sensitivities, against central
+    differences of the screening value (a separate, forward-only program)."""
+    P = model.space.n
+    F_rest = jnp.eye(P) + objective.screen(design(model, 7), jnp.zeros((P, P)), 10.0)[3]
+    a = design(model, 5) * 2.0  # large voltages: the path leaves the small tank (penalty on)
+    mu = 10.0
+    (val, (c, p, vmax, S)), g = objective.value_and_grad(a, F_rest, mu)
+    assert float(p) > 0 and float(vmax) > 0
+    g = np.asarray(g)
+    assert np.all(np.isfinite(g)) and np.abs(g).max() > 1e-3
+    h = 1e-5
+    for idx in [(0, 0), (1, 2), (2, 1)]:
+        e = np.zeros(a.shape)
+        e[idx] = h
+        fd = (float(objective.screen(a + e, F_rest, mu)[0])
+              - float(objective.screen(a - e, F_rest, mu)[0])) / (2 * h)
+        assert fd == pytest.approx(g[idx], rel=1e-4, abs=1e-6)
+    assert float(val) == pytest.approx(float(objective.screen(a, F_rest, mu)[0]), rel=1e-12)
+
+
+def test_criteria_and_relative_errors_on_a_known_information():
+    F = jnp.diag(jnp.array([1e4, 1e2, 25.0]))  # relative std errors 1%, 10%, 20%
+    np.testing.assert_allclose(ex.relative_std_errors(F), [0.01, 0.1, 0.2], rtol=1e-9)
+    assert float(ex.criterion_value(F, "D")) == pytest.approx(-np.log(1e4 * 1e2 * 25), rel=1e-9)
+    assert float(ex.criterion_value(F, "A")) == pytest.approx(1e-4 + 1e-2 + 0.04, rel=1e-9)
+    w = float(ex.criterion_value(F, "worst"))
+    assert 0.2 <= w <= 0.2 * (1 + 0.05 * np.log(3) + 1e-9)
+    sing = jnp.diag(jnp.array([1e4, 0.0, 25.0]))
+    assert np.isinf(ex.relative_std_errors(sing)[1])
+
+
+def test_tank_box_and_margins():
+    tank = ex.parse_tank("20x8x4", "5,4,1", margin=0.5)
+    np.testing.assert_allclose(tank.box(), [[-4.5, 14.5], [-3.5, 3.5], [-0.5, 2.5]])
+    assert ex.parse_tank("20X8X4").start_point() == (10.0, 4.0, 2.0)
+    xs = np.zeros((1, 3, st.size(3)))  # one run: start, then 1 m short of the far wall
+    xs[0, 1, st.POS] = [14.0, 0.0, 0.0]
+    xs[0, 2, st.POS] = [0.0, 0.0, 2.6]  # 0.4 m off the floor
+    assert ex.path_margins(xs, tank)[0] == pytest.approx(0.4)
+    for bad, what in [("20x8", "LENGTHxWIDTHxDEPTH"), ("20x-8x4", "width"),
+                      ("20xax4", "LENGTHxWIDTHxDEPTH")]:
+        with pytest.raises(UserError, match=what):
+            ex.parse_tank(bad)
+    with pytest.raises(UserError, match="closer than the margin"):
+        ex.parse_tank("20x8x4", "0.2,4,2")
+
+
+def test_settings_and_grid_are_checked():
+    with pytest.raises(UserError, match="criterion"):
+        ex.PlanSettings(criterion="E").check()
+    with pytest.raises(UserError, match="runs"):
+        ex.PlanSettings(runs=0).check()
+    with pytest.raises(UserError, match="spread"):
+        ex.PlanSettings(spread=1.2).check()
+    with pytest.raises(UserError, match="knot-dt"):
+        ex.InputGrid(30.0, 7.0, 12.0, 3).check()
+    with pytest.raises(UserError, match="vmax"):
+        ex.InputGrid(30.0, 2.5, 0.0, 3).check()
+
+
+@pytest.mark.slow
+def test_optimizer_improves_the_criterion_and_stays_in_a_small_tank(model, objective):
+    """A 6 m x 3 m x 2 m tank: random designs leave it; the plan improves on its best random
+    starts and keeps every run inside, at the planning values and at the draws 30% away."""
+    tank = objective.tank
+    ps = objective.ps
+    lines = []
+    res = ex.optimize_inputs(model, tank, ps, progress=lines.append, objective=objective)
+    crit = [c for c, _, _ in res.history]
+    assert min(crit) < crit[0] - 0.5  # descent improves on the best random starts
+    assert np.all(res.margins > 0.0) and np.all(res.margins_draws > 0.0)  # inside the tank
+    assert np.all(np.abs(res.volts) <= 12.0) and np.all(res.volts[:, 0] == 0)
+    assert len(lines) == 2 + 12
+
+
+def test_plan_command_writes_runs_report_and_figures(suite_file, tmp_path, capsys):
+    """``auvjax plan --tank`` (screening only, --iterations 0): the run files load as
+    scenarios, the report's predictions are those of the runs written, and the figures exist."""
+    out = tmp_path / "plan"
+    rc = main(["plan", "auviking", "--free", "drag.cd,thrusters.*.dbeta", "--sensors",
+               str(suite_file), "--tank", "20x8x4", "--runs", "2", "--duration", "4",
+               "--knot-dt", "2", "--iterations", "0", "--starts", "2", "--out", str(out)])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "run 2/2: best of 2 random starts" in printed
+    veh = load_vehicle("auviking")
+    runs = [load_scenario(out / f"run{r}.toml", veh) for r in (1, 2)]
+    assert all(r.duration == 4.0 and r.initial == {"x": 10.0, "y": 4.0, "z": 2.0}
+               for r in runs)
+    assert all(not r.dt_given for r in runs)
+    rep = json.loads((out / "report.json").read_text())
+    suite = load_sensors(str(suite_file), 3, "free", base_rate=100.0)
+    pr = predict(veh, runs, "drag.cd,thrusters.*.dbeta", suite)
+    for e in pr.estimates:
+        got = rep["plan"]["parameters"][e.name]["predicted_relative_std_error"]
+        assert got == pytest.approx(e.relative_std_error, rel=1e-9)
+    assert rep["standard"]["runs"] == ["dive", "surge", "turn", "zigzag"]
+    assert set(rep["standard"]["parameters"]) == set(rep["plan"]["parameters"])
+    assert len(rep["plan"]["tank_margin_m"]) == 2 and min(rep["plan"]["tank_margin_m"]) > 0
+    md = (out / "report.md").read_text()
+    assert md.count("| drag.cd[") == 3
+    for f in ("inputs.png", "paths.png", "errors.png"):
+        assert (out / f).stat().st_size > 10_000
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_plan_command_refuses_bad_input_before_compute(suite_file, tmp_path, capsys):
+    base = ["plan", "auviking", "--free", "drag.cd", "--sensors", str(suite_file)]
+    cases = [([], "give --tank"), (["--tank", "20x8x4"], "--out DIR is required"),
+             (["--tank", "20x8", "--out", str(tmp_path / "p")], "LENGTHxWIDTHxDEPTH"),
+             (["--tank", "20x8x4", "--duration", "30", "--knot-dt", "7", "--out",
+               str(tmp_path / "p")], "knot-dt"),
+             (["--tank", "20x8x4", "--evaluate", "dive"], "give --tank")]
+    for extra, what in cases:
+        assert main(base + extra) == 2
+        err = capsys.readouterr().err
+        assert what in err, (extra, err)
+    assert not (tmp_path / "p").exists()
