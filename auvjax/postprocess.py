@@ -1,27 +1,65 @@
-"""Quantities derived from a trajectory: body motion, thrust, motor current, torque and power.
+"""The channels of a run, computed by name: body motion, thrust, motor current, torque, power.
 
-Column names follow the log format (``formats.md``): ``u v w p q r``, ``Omega<k> Ua<k>
-thrust<k> current<k>`` (k 1-based). Further per-thruster columns: ``rpm<k>`` (propeller rate in
-rev/min), ``inflow<k>`` (U, the vehicle's speed along the thruster axis), ``torque<k>``
-(shaft load tau_L = 0.7 R F_p [N m]), ``power_elec<k>`` (V I [W]) and ``power_shaft<k>``
-(tau_L Omega [W]).
+One function, :func:`compute_channels`, computes every channel that anything reads from a run
+(the simulated log, the fit's residuals, feature targets, figures), and only the ones it is
+asked for, each derived quantity once (traceable: inside ``jit``, ``jacfwd`` and fits). Its
+adapters take the two layouts a run comes in: a free-swimming state (:func:`state_channels`,
+:func:`channels`, :func:`outputs`) and a set of thrusters on the test stand
+(:func:`bench_channels`, the layout of :mod:`auvjax.stand`).
+
+Names (``k`` the thruster's 1-based number; the log format's channels, ``formats.md``, are
+among them):
+
+- body: ``x y z`` (NED position [m]), ``phi theta psi`` (Bryant angles [rad]), ``u v w``
+  (body velocity v_B = R^T v_I [m/s], eq. 5), ``p q r`` (body rates omega_B = T^-1 betadot
+  [rad/s], eq. 6), ``udot vdot wdot`` (body acceleration [m/s^2], from the model),
+  ``xdot ydot zdot`` (inertial velocity [m/s]);
+- per thruster: ``V<k>`` (voltage [V]), ``Omega<k>`` (propeller rate [rad/s]), ``rpm<k>``
+  (the same in rev/min), ``Ua<k>`` (duct flow [m/s]), ``inflow<k>`` (U, the water's speed
+  along the thruster axis [m/s]: from the body motion, or the stand's imposed inflow),
+  ``thrust<k>`` [N] (eqs. 19-30), ``current<k>`` (I = (V - Kb Omega) / Ra [A]), ``torque<k>``
+  (shaft load tau_L = 0.7 R F_p [N m], eq. 30, 0.7 R being the thruster's ``up_per_omega``),
+  ``power_elec<k>`` (V I [W]) and ``power_shaft<k>`` (tau_L Omega [W]).
 """
 
 from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from auvjax import dynamics
+from auvjax import kinematics as kin
 from auvjax import state as st
 from auvjax import thruster as thr
 from auvjax.integrate import Trajectory
 from auvjax.vehicle import Vehicle
 
-__all__ = ["outputs", "channels", "LOG_COLUMNS", "log_columns"]
+__all__ = [
+    "BODY_OUTPUTS",
+    "THRUSTER_OUTPUTS",
+    "channel_names",
+    "compute_channels",
+    "state_channels",
+    "bench_channels",
+    "channels",
+    "outputs",
+    "summary",
+    "LOG_COLUMNS",
+    "log_columns",
+]
 
 RPM_PER_RAD_S = 60.0 / (2.0 * np.pi)
+
+BODY_OUTPUTS = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r",
+                "udot", "vdot", "wdot", "xdot", "ydot", "zdot")
+THRUSTER_OUTPUTS = ("V", "Omega", "rpm", "Ua", "inflow", "thrust", "current", "torque",
+                    "power_elec", "power_shaft")
+_PER_THRUSTER = re.compile(rf"({'|'.join(THRUSTER_OUTPUTS)})(\d+)")
 
 
 def log_columns(n: int) -> list[str]:
@@ -36,47 +74,182 @@ def log_columns(n: int) -> list[str]:
 LOG_COLUMNS = log_columns(3)
 
 
-@jax.jit
-def _derived(vehicle: Vehicle, x: jax.Array, volts: jax.Array) -> dict[str, jax.Array]:
-    xs = x.T  # (S, T): time as the batch axis of the component-wise model
-    vs = volts.T
-    ev = dynamics.evaluate(xs, dynamics.coefficients(vehicle), vs)
-    s = st.split(xs)
-    out = {
-        name: xs[i]
-        for i, name in zip(range(6, 12), ("x", "y", "z", "phi", "theta", "psi"), strict=True)
-    }
-    out.update(dict(zip(("u", "v", "w"), ev.v_B, strict=True)))
-    out.update(dict(zip(("p", "q", "r"), ev.omega_B, strict=True)))
-    out.update(dict(zip(("udot", "vdot", "wdot"), ev.vdot_B, strict=True)))
-    out.update(dict(zip(("xdot", "ydot", "zdot"), xs[st.VEL], strict=True)))
-    for k, th in enumerate(vehicle.thrusters):
-        j = k + 1
-        Om = s.Omega[k]
-        tau = 0.7 * th.radius * ev.blade_force[k]
-        cur = thr.motor_current(vs[k], Om, th)
-        out[f"V{j}"] = vs[k]
-        out[f"Omega{j}"] = Om
-        out[f"rpm{j}"] = Om * RPM_PER_RAD_S
-        out[f"Ua{j}"] = s.Ua[k]
-        out[f"inflow{j}"] = ev.inflow[k]
-        out[f"thrust{j}"] = ev.thrust[k]
-        out[f"current{j}"] = cur
-        out[f"torque{j}"] = tau
-        out[f"power_elec{j}"] = vs[k] * cur
-        out[f"power_shaft{j}"] = tau * Om
-    return {k: jnp.broadcast_to(v, xs.shape[1:]) for k, v in out.items()}
+def channel_names(n: int) -> list[str]:
+    """Every channel of a free-swimming run of n thrusters, body first, then thruster by
+    thruster."""
+    names = list(BODY_OUTPUTS)
+    for k in range(1, n + 1):
+        names += [f"{c}{k}" for c in THRUSTER_OUTPUTS]
+    return names
 
 
-def channels(vehicle: Vehicle, x: jax.Array, volts: jax.Array) -> dict[str, jax.Array]:
-    """Every derived channel of :func:`outputs` as JAX arrays (traceable: for figures of a
-    run computed inside ``jit``, ``jacfwd`` and fits). x: states (T, 12 + 2n); volts (T, n)."""
-    return _derived(vehicle, x, volts)
+class _Sources:
+    """What one call's channels are computed from; each derived quantity made once, on first
+    use (so a subset costs only what it needs)."""
+
+    def __init__(self, vehicle: Vehicle, Ua, Omega, volts, inflow=None, x=None):
+        self.vehicle, self.Ua, self.Omega, self.volts = vehicle, Ua, Omega, volts
+        self.imposed_inflow, self.x = inflow, x
+        self.memo = {}
+
+    def once(self, key, make):
+        if key not in self.memo:
+            self.memo[key] = make()
+        return self.memo[key]
+
+    def state(self) -> st.State:
+        if self.x is None:
+            raise ValueError("body channels need the vehicle's state (not on the stand)")
+        return self.once("state", lambda: st.split(self.x))
+
+    def body_velocity(self):
+        """(v_B, omega_B): v_B = R^T v_I (eq. 5), omega_B = T^-1 betadot (eq. 6)."""
+        def make():
+            s = self.state()
+            tr = kin.trig(*kin.rows(s.angles))
+            v_B = kin.matTvec(kin.rotation(tr), kin.rows(s.vel))
+            w_B = kin.matvec(kin.euler_rate_map_inv(tr), kin.rows(s.rates))
+            return v_B, w_B
+        return self.once("body", make)
+
+    def evaluation(self) -> dynamics.Evaluation:
+        return self.once("evaluation", lambda: dynamics.evaluate(
+            self.x, dynamics.coefficients(self.vehicle), self.volts))
+
+    def coefficients(self, k: int) -> thr.ThrusterCoefficients:
+        return self.once(("coefficients", k), lambda: thr.coefficients(
+            self.vehicle.thrusters[k], self.vehicle.rho))
+
+    def forces(self, k: int):
+        """(T, F_p) of thruster k (eqs. 19-30)."""
+        return self.once(("forces", k), lambda: thr.propeller_forces(
+            self.Ua[k], self.Omega[k], self.coefficients(k)))
+
+    def current(self, k: int):
+        return self.once(("current", k), lambda: thr.motor_current(
+            self.volts[k], self.Omega[k], self.vehicle.thrusters[k]))
+
+    def torque(self, k: int):
+        """tau_L = 0.7 R F_p (eq. 30)."""
+        return self.once(("torque", k), lambda: self.coefficients(k).up_per_omega
+                         * self.forces(k)[1])
+
+    def inflow(self, k: int):
+        """U = d . (v_B + omega_B x r): the water's speed along the axis (or the imposed one)."""
+        if self.imposed_inflow is not None:
+            return self.imposed_inflow[k]
+        v_B, w_B = self.body_velocity()
+        c = self.coefficients(k)
+        return kin.dot(c.d, kin.add(v_B, kin.cross(w_B, c.r)))
+
+    def body_channel(self, name: str):
+        i = BODY_OUTPUTS.index(name) % 3
+        if name in ("x", "y", "z"):
+            return self.state().pos[i]
+        if name in ("phi", "theta", "psi"):
+            return self.state().angles[i]
+        if name in ("u", "v", "w"):
+            return self.body_velocity()[0][i]
+        if name in ("p", "q", "r"):
+            return self.body_velocity()[1][i]
+        if name in ("udot", "vdot", "wdot"):
+            return self.evaluation().vdot_B[i]
+        return self.state().vel[i]  # xdot ydot zdot
+
+    def thruster_channel(self, kind: str, k: int):
+        per = {
+            "V": lambda: self.volts[k],
+            "Omega": lambda: self.Omega[k],
+            "rpm": lambda: self.Omega[k] * RPM_PER_RAD_S,
+            "Ua": lambda: self.Ua[k],
+            "inflow": lambda: self.inflow(k),
+            "thrust": lambda: self.forces(k)[0],
+            "current": lambda: self.current(k),
+            "torque": lambda: self.torque(k),
+            "power_elec": lambda: self.volts[k] * self.current(k),
+            "power_shaft": lambda: self.torque(k) * self.Omega[k],
+        }
+        return per[kind]()
+
+    def channel(self, name: str):
+        if name in BODY_OUTPUTS:
+            return self.body_channel(name)
+        m = _PER_THRUSTER.fullmatch(name)
+        if m is None or not 1 <= int(m.group(2)) <= len(self.vehicle.thrusters):
+            raise ValueError(f"unknown channel {name!r}")
+        return self.thruster_channel(m.group(1), int(m.group(2)) - 1)
+
+
+def compute_channels(vehicle: Vehicle, names: Sequence[str], Ua, Omega, volts, *,
+                     inflow=None, x=None) -> list[jax.Array]:
+    """The named channels (module docstring), each computed only if asked for.
+
+    Args:
+        vehicle: the vehicle (unbatched or batch-last).
+        names: the channels wanted.
+        Ua, Omega, volts: per-thruster duct flow [m/s], propeller rate [rad/s] and voltage [V],
+            each indexable by the vehicle's thruster index k (0-based) to an array of shape
+            (*batch) (time as a batch axis): rows of a free state, or {k: array} for the
+            thrusters on a stand.
+        inflow: the imposed inflow U_k of each thruster (the stand), indexable like ``Ua``;
+            None: from the body motion.
+        x: the free state, component-major (12 + 2n, *batch), needed by the body channels
+            and ``inflow<k>`` without an imposed inflow; ``volts`` is then the (n, *batch)
+            array.
+
+    Returns:
+        The channels' values, in the order of ``names``.
+
+    Raises:
+        ValueError: an unknown name, or a body channel without a state.
+    """
+    src = _Sources(vehicle, Ua, Omega, volts, inflow=inflow, x=x)
+    return [src.channel(c) for c in names]
+
+
+def state_channels(vehicle: Vehicle, x, volts, names: Sequence[str]) -> list[jax.Array]:
+    """The named channels of free states: x (12 + 2n, *batch), volts (n, *batch) (time or a
+    sweep's variants as batch axes)."""
+    s = st.split(x)
+    return compute_channels(vehicle, names, s.Ua, s.Omega, volts, x=x)
+
+
+def bench_channels(vehicle: Vehicle, thrusters: Sequence[int], z, inputs,
+                   names: Sequence[str]) -> list[jax.Array]:
+    """The named thruster channels of thrusters on the stand (:mod:`auvjax.stand`'s layout).
+
+    Args:
+        thrusters: the vehicle's indices (0-based) of the m thrusters, in the state's order.
+        z: states [Ua_1, Omega_1, ..., Ua_m, Omega_m], shape (2m, *batch).
+        inputs: [V_1, ..., V_m, U_1, ..., U_m], shape (2m, *batch); ``inflow<k>`` is U_k.
+    """
+    m = len(thrusters)
+    Ua = {k: z[2 * i] for i, k in enumerate(thrusters)}
+    Omega = {k: z[2 * i + 1] for i, k in enumerate(thrusters)}
+    volts = {k: inputs[i] for i, k in enumerate(thrusters)}
+    inflow = {k: inputs[m + i] for i, k in enumerate(thrusters)}
+    return compute_channels(vehicle, names, Ua, Omega, volts, inflow=inflow)
+
+
+@partial(jax.jit, static_argnames="names")
+def _time_major_channels(vehicle: Vehicle, x, volts, names: tuple) -> dict[str, jax.Array]:
+    xs = x.T  # (S, T): time as the batch axis
+    values = state_channels(vehicle, xs, volts.T, names)
+    return {c: jnp.broadcast_to(v, xs.shape[1:]) for c, v in zip(names, values, strict=True)}
+
+
+def channels(vehicle: Vehicle, x: jax.Array, volts: jax.Array,
+             names: Sequence[str] | None = None) -> dict[str, jax.Array]:
+    """Channels of a run as JAX arrays of shape (T,) (traceable: for figures of a run computed
+    inside ``jit``, ``jacfwd`` and fits). x: states (T, 12 + 2n); volts (T, n); names: the
+    channels wanted (default every one, :func:`channel_names`)."""
+    names = channel_names(vehicle.n_thrusters) if names is None else names
+    return _time_major_channels(vehicle, x, volts, tuple(names))
 
 
 def outputs(vehicle: Vehicle, traj: Trajectory) -> dict[str, np.ndarray]:
-    """Every derived channel of a trajectory, as numpy arrays of shape (T,), plus ``t``."""
-    d = _derived(vehicle, traj.x, traj.volts)
+    """Every channel of a trajectory, as numpy arrays of shape (T,), plus ``t``."""
+    d = channels(vehicle, traj.x, traj.volts)
     out = {"t": np.asarray(traj.t)}
     out.update({k: np.asarray(v) for k, v in d.items()})
     return out

@@ -45,10 +45,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from auvjax import integrate, stand
+from auvjax import integrate, postprocess, stand
 from auvjax import kinematics as kin
 from auvjax import state as st
-from auvjax import thruster as thr
 from auvjax.errors import UserError
 from auvjax.vehicle import Vehicle
 from identification.logs import Log, measured_channels
@@ -192,26 +191,7 @@ class FreeModel:
 
     def channels(self, vehicle: Vehicle, xs, u, names) -> jax.Array:
         """Channel values (C, T) from states xs (T, S) and inputs u (T, n)."""
-        x = xs.T
-        s = st.split(x)
-        need_kin = any(c in ("u", "v", "w", "p", "q", "r") for c in names)
-        if need_kin:
-            tr = kin.trig(*kin.rows(s.angles))
-            v_B = kin.matTvec(kin.rotation(tr), kin.rows(s.vel))  # v_B = R^T v_I (eq. 5)
-            w_B = kin.matvec(kin.euler_rate_map_inv(tr), kin.rows(s.rates))  # omega = T^-1 betadot
-        coeffs = {}
-        out = []
-        for c in names:
-            if c in ("x", "y", "z"):
-                out.append(s.pos["xyz".index(c)])
-            elif c in ("phi", "theta", "psi"):
-                out.append(s.angles[("phi", "theta", "psi").index(c)])
-            elif c in ("u", "v", "w"):
-                out.append(v_B["uvw".index(c)])
-            elif c in ("p", "q", "r"):
-                out.append(w_B["pqr".index(c)])
-            else:
-                out.append(_thruster_channel(c, vehicle, s.Ua, s.Omega, u.T, coeffs))
+        out = postprocess.state_channels(vehicle, xs.T, u.T, names)
         return jnp.stack(jnp.broadcast_arrays(*out))
 
     def initial_state(self, log: Log, t: float, window: float, fallback=None):
@@ -285,15 +265,7 @@ class BenchModel:
 
     def channels(self, vehicle: Vehicle, xs, u, names) -> jax.Array:
         """Channel values (C, T) from states xs (T, 2m) and inputs u (T, 2m)."""
-        x = xs.T
-        Ua_all, Om_all, V_all = {}, {}, {}
-        for i, k in enumerate(self.thrusters):
-            Ua_all[k], Om_all[k], V_all[k] = x[2 * i], x[2 * i + 1], u.T[i]
-        coeffs = {}
-        out = [
-            _thruster_channel(c, vehicle, Ua_all, Om_all, V_all, coeffs)
-            for c in names
-        ]
+        out = postprocess.bench_channels(vehicle, self.thrusters, xs.T, u.T, names)
         return jnp.stack(jnp.broadcast_arrays(*out))
 
     def initial_state(self, log: Log, t: float, window: float, fallback=None):
@@ -306,29 +278,6 @@ class BenchModel:
                 x[i] = v
                 measured.append(name)
         return x, measured
-
-
-def _thruster_channel(c, vehicle, Ua, Omega, volts, cache):
-    """Omega<k>, Ua<k>, thrust<k> or current<k> from per-thruster state arrays.
-
-    ``Ua``, ``Omega``, ``volts`` are indexable by the vehicle's thruster index (0-based).
-    """
-    for prefix in ("Omega", "Ua", "thrust", "current"):
-        if c.startswith(prefix) and c[len(prefix):].isdigit():
-            k = int(c[len(prefix):]) - 1
-            break
-    else:  # pragma: no cover - names are validated when the problem is built
-        raise ValueError(f"unknown channel {c}")
-    if prefix == "Omega":
-        return Omega[k]
-    if prefix == "Ua":
-        return Ua[k]
-    th = vehicle.thrusters[k]
-    if prefix == "thrust":
-        if k not in cache:
-            cache[k] = thr.coefficients(th, vehicle.rho)
-        return thr.propeller_forces(Ua[k], Omega[k], cache[k])[0]
-    return thr.motor_current(volts[k], Omega[k], th)
 
 
 # ---------------------------------------------------------------------------------------------
