@@ -1,24 +1,23 @@
-"""File output at the edge: atomic writes and the log CSV of ``formats.md``.
+"""File output at the edge: atomic writes, and the ``# key: value`` header of the CSV files.
 
 Every file is written whole or not at all: to a temporary file in the target's folder, then
 renamed over the target (``os.replace`` is atomic on POSIX and Windows). The file gets the
 permissions a plain ``open`` would give it (0666 less the umask), or keeps those of the file it
 replaces. A failure to write raises :class:`OutputError` naming the file.
+
+The log CSV itself (its columns, writer and reader) is :mod:`auvjax.logfile`; ``write_log``
+and ``format_log`` are still found here, by that module.
 """
 
 from __future__ import annotations
 
 import contextlib
-import io
-import math
 import os
 import re
 import stat
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-
-import numpy as np
 
 from auvjax.errors import UserError
 
@@ -27,8 +26,6 @@ __all__ = [
     "atomic_write_text",
     "atomic_write_bytes",
     "atomic_path",
-    "write_log",
-    "format_log",
     "output_mode",
     "header_entry",
     "read_header",
@@ -48,8 +45,9 @@ def header_entry(line: str) -> tuple[str, str] | None:
 def read_header(lines: Sequence[str]) -> tuple[dict[str, str], int]:
     """The metadata of the leading ``#`` lines of a CSV, and how many lines they take.
 
-    The one parser of the header that :func:`format_log` and the sweep writer put before the
-    column names; a ``#`` line that is not ``key: value`` is a comment and is skipped."""
+    The one parser of the header that :func:`auvjax.logfile.format_log` and the sweep writer
+    put before the column names; a ``#`` line that is not ``key: value`` is a comment and is
+    skipped."""
     meta: dict[str, str] = {}
     n = 0
     while n < len(lines) and lines[n].lstrip().startswith("#"):
@@ -124,40 +122,11 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def _cell(x: float) -> str:
-    if isinstance(x, float) and math.isnan(x):
-        return ""
-    return f"{x:.12g}"
+def __getattr__(name: str):
+    """``write_log`` and ``format_log``, which moved to :mod:`auvjax.logfile` (the module that
+    owns the log format), still import from here."""
+    if name in ("write_log", "format_log"):
+        from auvjax import logfile
 
-
-def format_log(
-    columns: Mapping[str, Sequence[float]],
-    metadata: Mapping[str, str] | None = None,
-    order: Sequence[str] | None = None,
-) -> str:
-    """A log CSV as text: ``# key: value`` lines, a header, one row per sample.
-
-    Args:
-        columns: name -> values, all the same length; NaN is written as an empty cell
-            (a missing sample).
-        metadata: written first, in order (``vehicle``, ``mode``, ...).
-        order: the columns to write, in order (default: the mapping's order).
-    """
-    names = list(order) if order is not None else list(columns)
-    arrays = [np.asarray(columns[c], dtype=np.float64) for c in names]
-    lengths = {a.shape for a in arrays}
-    if len(lengths) != 1 or len(next(iter(lengths))) != 1:
-        raise ValueError(f"log columns differ in shape: {sorted(lengths)}")
-    buf = io.StringIO()
-    for k, v in (metadata or {}).items():
-        buf.write(f"# {k}: {v}\n")
-    buf.write(",".join(names) + "\n")
-    table = np.stack(arrays, axis=1)
-    for row in table:
-        buf.write(",".join(_cell(float(x)) for x in row) + "\n")
-    return buf.getvalue()
-
-
-def write_log(path, columns, metadata=None, order=None) -> None:
-    """Write a log CSV atomically (see :func:`format_log`)."""
-    atomic_write_text(path, format_log(columns, metadata, order))
+        return getattr(logfile, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -49,8 +49,6 @@ __all__ = [
     "channels",
     "outputs",
     "summary",
-    "LOG_COLUMNS",
-    "log_columns",
 ]
 
 RPM_PER_RAD_S = 60.0 / (2.0 * np.pi)
@@ -60,18 +58,6 @@ BODY_OUTPUTS = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "
 THRUSTER_OUTPUTS = ("V", "Omega", "rpm", "Ua", "inflow", "thrust", "current", "torque",
                     "power_elec", "power_shaft")
 _PER_THRUSTER = re.compile(rf"({'|'.join(THRUSTER_OUTPUTS)})(\d+)")
-
-
-def log_columns(n: int) -> list[str]:
-    """The columns of a free-mode log for n thrusters, in the order written."""
-    cols = ["t", *[f"V{k}" for k in range(1, n + 1)], "x", "y", "z", "phi", "theta", "psi"]
-    cols += ["u", "v", "w", "p", "q", "r"]
-    for name in ("Omega", "Ua", "thrust", "current"):
-        cols += [f"{name}{k}" for k in range(1, n + 1)]
-    return cols
-
-
-LOG_COLUMNS = log_columns(3)
 
 
 def channel_names(n: int) -> list[str]:

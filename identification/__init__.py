@@ -3,7 +3,8 @@
 The simulator is differentiable, so the coefficients that make it match a record are found by
 gradient-based least squares through it, with their uncertainty:
 
-- :mod:`.logs`: the log CSV reader (``formats.md``), every problem caught before any compute;
+- :mod:`.logs`: the log CSV reader (``formats.md``), every problem caught before any compute
+  (re-exported from :mod:`auvjax.logfile`, which owns the format, read and write);
 - :mod:`.parameters`: free parameters by vehicle path, ties, bounds by reparameterisation;
 - :mod:`.objective`: the residuals (each log simulated with its own inputs, compared at its
   samples, weighted by noise) and their forward-mode Jacobian, single or multiple shooting;
@@ -53,7 +54,7 @@ from identification.fit import (
     truth_comparison,
 )
 from identification.logs import Log, LogError, read_log
-from identification.objective import FitSetupError, FitProblem, Settings
+from identification.objective import FitProblem, FitSetupError, Settings
 from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import FreeParameter, ParameterSpace
 

@@ -24,10 +24,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax import postprocess
-from auvjax.stand import BenchInputs, bench_outputs, simulate_bench
 from auvjax.inputs import VoltageProfile
 from auvjax.integrate import simulate
+from auvjax.logfile import bench_log_columns, log_columns
 from auvjax.scenarios import Scenario
+from auvjax.stand import BenchInputs, bench_outputs, simulate_bench
 from auvjax.vehicle import Vehicle, expand_paths, get_value, set_values
 from identification.sensors import Sensor, expand_sensors, load_sensors
 
@@ -194,7 +195,7 @@ def make_free_log(
             it); dt: RK4 step of the truth run [s].
 
     Returns:
-        (columns, metadata, column order) for :func:`auvjax.io.write_log`.
+        (columns, metadata, column order) for :func:`auvjax.logfile.write_log`.
     """
     sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
     n = truth.n_thrusters
@@ -209,7 +210,7 @@ def make_free_log(
     meas = degrade(t, out, sens, rng, gaps=gaps, noise_scale=noise_scale)
     columns = {"t": t, **{f"V{k + 1}": logged_v[:, k] for k in range(n)}, **meas}
     order = ["t", *[f"V{k + 1}" for k in range(n)]]
-    order += [c for c in postprocess.log_columns(n) if c in meas]
+    order += [c for c in log_columns(n) if c in meas]
     meta = _metadata(truth, "free", sc.name, sens, seed, dt, noise_scale, gaps)
     return columns, meta, order
 
@@ -270,7 +271,7 @@ def make_bench_log(
         profile_kw: passed to :func:`bench_profile`.
 
     Returns:
-        (columns, metadata, column order) for :func:`auvjax.io.write_log`.
+        (columns, metadata, column order) for :func:`auvjax.logfile.write_log`.
     """
     t, V, U = bench_profile(duration, rate, **profile_kw)
     inputs = BenchInputs.sampled(t, V[:, None], U[:, None])
@@ -281,8 +282,7 @@ def make_bench_log(
     meas = degrade(t, out, sens, rng, gaps=gaps, noise_scale=noise_scale, quiet_start=0.5)
     j = thruster + 1
     columns = {"t": t, f"V{j}": V, f"U{j}": U, **meas}
-    order = ["t", f"V{j}", f"U{j}", *[c for c in (f"Omega{j}", f"Ua{j}", f"thrust{j}",
-                                                     f"current{j}") if c in meas]]
+    order = [c for c in bench_log_columns((thruster,)) if c in columns]
     meta = _metadata(truth, "bench", f"bench-{truth.thrusters[thruster].name}", sens, seed, dt,
                      noise_scale, gaps)
     q = quadrant_fractions(V, U)

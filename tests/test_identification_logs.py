@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from auvjax import postprocess
+from auvjax import state as st
 from auvjax import thruster as thr
+from auvjax.logfile import log_columns, write_log
 from auvjax.stand import BenchInputs, bench_outputs, simulate_bench
-from auvjax.io import write_log
 from auvjax.vehicle import VehicleError, get_value
 from identification import synthetic
 from identification.logs import LogError, read_log
@@ -65,7 +66,7 @@ def test_simulate_log_reads_back(tmp_path, auviking, seed_runs):
     _, traj, out = seed_runs["turn"]
     path = tmp_path / "turn.csv"
     write_log(path, out, {"vehicle": "AUViking", "mode": "free", "generator": "auvjax simulate"},
-              postprocess.log_columns(3))
+              log_columns(3))
     log = read_log(path, auviking)
     for c in ("x", "psi", "u", "r", "Omega1", "Ua3", "thrust1", "current2"):
         np.testing.assert_allclose(log.channels[c], out[c], rtol=1e-10, atol=1e-12)
@@ -207,6 +208,62 @@ def test_bench_steady_state_is_the_thruster_equilibrium(auviking, V, U):
     out = bench_outputs(auviking, traj)
     assert out["thrust1"][-1] == pytest.approx(float(T[0]), rel=1e-6)
     assert out["current1"][-1] == pytest.approx(float(I[0]), rel=1e-6)
+
+
+def test_one_log_format_module_and_its_old_names():
+    """The log format lives in auvjax.logfile; identification.logs, identification and
+    auvjax.io give the same objects under the names they always had."""
+    import identification
+    from auvjax import io, logfile
+    from identification import logs
+
+    assert logs.read_log is logfile.read_log is identification.read_log
+    assert logs.Log is logfile.Log and logs.LogError is logfile.LogError
+    assert logs.BODY_CHANNELS is logfile.BODY_CHANNELS
+    assert io.write_log is logfile.write_log and io.format_log is logfile.format_log
+    assert logfile.LOG_COLUMNS == log_columns(3)
+    assert logfile.bench_log_columns((0, 2)) == [
+        "t", "V1", "V3", "U1", "U3", "Omega1", "Omega3", "Ua1", "Ua3", "thrust1", "thrust3",
+        "current1", "current3"]
+    # every channel a log may hold is one the channel function computes
+    assert set(logfile.measured_channels("free", range(3))) <= set(postprocess.channel_names(3))
+
+
+def test_channels_by_name_subset_and_bench_agree(auviking):
+    """compute_channels gives a subset exactly as the full set has it; a held thruster's
+    channels from the stand layout are those of the same (Ua, Omega, V) in a free state."""
+    rng = np.random.default_rng(0)
+    T = 5
+    x = jnp.asarray(rng.normal(size=(T, st.size(3))) * 0.3)
+    x = x.at[:, st.ua_index(0):].multiply(50.0)
+    volts = jnp.asarray(rng.normal(size=(T, 3)) * 8.0)
+    full = postprocess.channels(auviking, x, volts)
+    assert list(full) == sorted(postprocess.channel_names(3))
+    some = ["current2", "z", "torque1", "q", "inflow3"]
+    part = postprocess.channels(auviking, x, volts, some)
+    assert list(part) == sorted(some)
+    for c in some:
+        np.testing.assert_array_equal(np.asarray(part[c]), np.asarray(full[c]))
+    # tau_L = 0.7 R F_p through the thruster's own constant; powers from it
+    c0 = thr.coefficients(auviking.thrusters[0], auviking.rho)
+    _, Fp = thr.propeller_forces(x[:, st.ua_index(0)], x[:, st.omega_index(0)], c0)
+    np.testing.assert_allclose(np.asarray(full["torque1"]), 0.7 * 0.0381 * np.asarray(Fp),
+                               rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(full["power_shaft1"]),
+                               np.asarray(full["torque1"] * full["Omega1"]), rtol=1e-12)
+    # the bench layout: thruster 3 alone, z = [Ua3, Omega3], inputs = [V3, U3]
+    z = jnp.stack([x[:, st.ua_index(2)], x[:, st.omega_index(2)]])
+    inputs = jnp.stack([volts[:, 2], jnp.full(T, 0.4)])
+    names = ["thrust3", "current3", "Omega3", "Ua3", "rpm3", "torque3", "inflow3"]
+    bench = postprocess.bench_channels(auviking, (2,), z, inputs, names)
+    for c, v in zip(names[:-1], bench[:-1], strict=True):
+        np.testing.assert_allclose(np.asarray(v), np.asarray(full[c]), rtol=1e-14, atol=1e-14)
+    np.testing.assert_array_equal(np.asarray(bench[-1]), 0.4)
+    with pytest.raises(ValueError, match="unknown channel 'thrust4'"):
+        s = st.split(x.T)
+        postprocess.compute_channels(auviking, ["thrust4"], s.Ua, s.Omega, volts.T)
+    with pytest.raises(ValueError, match="body channels need"):
+        postprocess.bench_channels(auviking, (2,), z, inputs, ["u"])
 
 
 def test_bench_matches_the_vehicle_thruster_when_the_vehicle_cannot_move(auviking):

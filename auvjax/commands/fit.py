@@ -400,7 +400,7 @@ def check_data(args: argparse.Namespace, logs, space, elements, noise, n_thruste
     must be estimated (no --noise) with too few evenly spaced samples to estimate it; and a
     fit too big for this machine's memory."""
     from auvjax.errors import UserError
-    from identification.logs import noise_differences
+    from auvjax.logfile import noise_differences
 
     n_samples = sum(int(np.count_nonzero(~np.isnan(y))) for log in logs
                     for y in log.channels.values())

@@ -53,7 +53,7 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from auvjax.errors import UserError
     from auvjax.integrate import time_grid
-    from auvjax.io import write_log
+    from auvjax.logfile import write_log
     from auvjax.vehicle import load_vehicle, save_vehicle
     from identification import synthetic
 

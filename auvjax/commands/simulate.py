@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
     from auvjax import postprocess
     from auvjax.integrate import simulate
-    from auvjax.io import write_log
+    from auvjax.logfile import log_columns, write_log
 
     t_start = time.perf_counter()
     vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
             meta.update(choice.metadata())
         if args.set:
             meta["overrides"] = " ".join(args.set)
-        write_log(args.out, out, meta, postprocess.log_columns(n))
+        write_log(args.out, out, meta, log_columns(n))
     if args.plot:
         from auvjax.plotting import plot_run
 

@@ -1,0 +1,543 @@
+"""The log CSV (``shared/reference/formats.md``), read and write: tank, bench and simulated runs.
+
+A log is ``# key: value`` metadata lines, one header line, then one row per sample. ``t`` is
+required and strictly increasing; ``V1 .. Vn`` are the thruster voltages (inputs, linear between
+their samples); the measured channels are any subset of
+
+    x y z phi theta psi u v w p q r        (free mode: NED position, Bryant angles, body
+                                            velocity and rates)
+    Omega<k> Ua<k> thrust<k> current<k>   (per thruster, k 1-based)
+
+An empty cell is a missing sample (sensors run at different rates), stored as NaN; only an empty
+cell is (a ``nan`` or ``inf`` text is refused, as any other non-number). ``# mode:``
+is ``free`` (the default when absent) or ``bench``. In bench mode the ``V<k>`` columns present
+say which thrusters are on the bench and ``U<k>`` gives thruster k's inflow (0 where the column
+is absent); the vehicle is held, so body channels are kept but ignored. Any other column is kept
+(as text) and ignored by the fit.
+
+This module owns the format: the channel vocabulary and units (:data:`BODY_CHANNELS`,
+:data:`THRUSTER_CHANNELS`, :func:`channel_unit`), the columns a simulated log is written with
+(:func:`log_columns`), the writer (:func:`format_log`, :func:`write_log`: atomic, through
+:mod:`auvjax.io`) and the reader (:func:`read_log`). The reader checks everything before any
+computation; a bad log raises :class:`LogError` naming the file, the line and the column.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from auvjax.errors import UserError
+from auvjax.inputs import VoltageProfile
+from auvjax.io import atomic_write_text, header_entry
+from auvjax.stand import BenchInputs
+from auvjax.vehicle import Vehicle
+
+__all__ = [
+    "Log",
+    "LogError",
+    "read_log",
+    "format_log",
+    "write_log",
+    "log_columns",
+    "bench_log_columns",
+    "LOG_COLUMNS",
+    "MODES",
+    "BODY_CHANNELS",
+    "THRUSTER_CHANNELS",
+    "channel_unit",
+    "measured_channels",
+    "noise_differences",
+]
+
+MODES = ("free", "bench")
+BODY_CHANNELS = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
+THRUSTER_CHANNELS = ("Omega", "Ua", "thrust", "current")
+_UNITS = {
+    "x": "m", "y": "m", "z": "m", "phi": "rad", "theta": "rad", "psi": "rad",
+    "u": "m/s", "v": "m/s", "w": "m/s", "p": "rad/s", "q": "rad/s", "r": "rad/s",
+    "Omega": "rad/s", "Ua": "m/s", "thrust": "N", "current": "A", "V": "V", "U": "m/s",
+}
+_INDEXED = re.compile(r"(V|U|Omega|Ua|thrust|current)(\d+)")
+
+
+def channel_unit(name: str) -> str:
+    """The SI unit of a log column (``z`` -> ``m``, ``current2`` -> ``A``)."""
+    m = _INDEXED.fullmatch(name)
+    return _UNITS.get(m.group(1) if m else name, "")
+
+
+def measured_channels(mode: str, thrusters) -> list[str]:
+    """The channels a log of this mode may measure, for the given thruster indices (0-based)."""
+    out = list(BODY_CHANNELS) if mode == "free" else []
+    for k in thrusters:
+        out += [f"{c}{k + 1}" for c in THRUSTER_CHANNELS]
+    return out
+
+
+def log_columns(n: int) -> list[str]:
+    """The columns of a free-mode log for n thrusters, in the order written."""
+    cols = ["t", *[f"V{k}" for k in range(1, n + 1)], *BODY_CHANNELS]
+    for name in THRUSTER_CHANNELS:
+        cols += [f"{name}{k}" for k in range(1, n + 1)]
+    return cols
+
+
+LOG_COLUMNS = log_columns(3)
+
+
+def bench_log_columns(thrusters: Sequence[int]) -> list[str]:
+    """The columns of a bench-mode log of these thrusters (0-based), in the order written:
+    ``t``, the voltages, the inflows, then each measured channel thruster by thruster."""
+    ks = [k + 1 for k in thrusters]
+    cols = ["t", *[f"V{k}" for k in ks], *[f"U{k}" for k in ks]]
+    for name in THRUSTER_CHANNELS:
+        cols += [f"{name}{k}" for k in ks]
+    return cols
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing.
+
+
+def _cell(x: float) -> str:
+    if isinstance(x, float) and math.isnan(x):
+        return ""
+    return f"{x:.12g}"
+
+
+def format_log(
+    columns: Mapping[str, Sequence[float]],
+    metadata: Mapping[str, str] | None = None,
+    order: Sequence[str] | None = None,
+) -> str:
+    """A log CSV as text: ``# key: value`` lines, a header, one row per sample.
+
+    Args:
+        columns: name -> values, all the same length; NaN is written as an empty cell
+            (a missing sample).
+        metadata: written first, in order (``vehicle``, ``mode``, ...).
+        order: the columns to write, in order (default: the mapping's order).
+    """
+    names = list(order) if order is not None else list(columns)
+    arrays = [np.asarray(columns[c], dtype=np.float64) for c in names]
+    lengths = {a.shape for a in arrays}
+    if len(lengths) != 1 or len(next(iter(lengths))) != 1:
+        raise ValueError(f"log columns differ in shape: {sorted(lengths)}")
+    buf = io.StringIO()
+    for k, v in (metadata or {}).items():
+        buf.write(f"# {k}: {v}\n")
+    buf.write(",".join(names) + "\n")
+    table = np.stack(arrays, axis=1)
+    for row in table:
+        buf.write(",".join(_cell(float(x)) for x in row) + "\n")
+    return buf.getvalue()
+
+
+def write_log(path, columns, metadata=None, order=None) -> None:
+    """Write a log CSV atomically (see :func:`format_log`)."""
+    atomic_write_text(path, format_log(columns, metadata, order))
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading.
+
+
+def noise_differences(log: Log, channel: str) -> int:
+    """How many third differences of consecutive, evenly spaced samples a channel has: what
+    estimating its noise from the data rests on (identification.fit.noise_from_data)."""
+    if channel not in log.channels:
+        return 0
+    t, _ = log.samples(channel)
+    if t.size < 4:
+        return 0
+    h = np.diff(t)
+    even = (np.abs(h[:-2] - h[1:-1]) <= 1e-6 * h[1:-1]) & (
+        np.abs(h[2:] - h[1:-1]) <= 1e-6 * h[1:-1]
+    )
+    return int(np.count_nonzero(even))
+
+
+class LogError(UserError):
+    """A log that cannot be used. The message reads ``FILE:LINE: column 'C': what is wrong``.
+
+    Attributes:
+        path: the file; line: 1-based line number (None for the whole file);
+        column: the column name (None when no single column is at fault).
+    """
+
+    def __init__(self, path, line: int | None, column: str | None, message: str):
+        where = f"{path}:{line}" if line is not None else f"{path}"
+        col = f" column {column!r}:" if column is not None else ""
+        super().__init__(f"{where}:{col} {message}")
+        self.path = str(path)
+        self.line = line
+        self.column = column
+@dataclass(frozen=True)
+class Log:
+    """One parsed log.
+
+    Attributes:
+        path: file name (for messages and reports).
+        mode: ``free`` or ``bench``.
+        metadata: the ``# key: value`` lines.
+        t: sample times [s], shape (K,), strictly increasing.
+        thrusters: the thrusters the log drives, 0-based (all of the vehicle's in free mode,
+            the bench set in bench mode), in increasing order.
+        volts: {thruster index: V samples (K,)} with NaN where missing.
+        inflow: {thruster index: U samples (K,)} (bench mode; NaN missing; absent column
+            means 0 inflow and has no entry).
+        channels: {measured channel: samples (K,)} with NaN where missing; only channels with
+            at least one sample.
+        other: {column: raw text cells} of columns the fit ignores.
+        notes: remarks for the user (ignored columns, assumed mode, empty channels).
+        lines: the file line number of each row, shape (K,).
+    """
+
+    path: str
+    mode: str
+    metadata: dict
+    t: np.ndarray
+    thrusters: tuple
+    volts: dict
+    inflow: dict
+    channels: dict
+    other: dict = field(default_factory=dict)
+    notes: tuple = ()
+    lines: np.ndarray | None = None
+
+    @property
+    def name(self) -> str:
+        """Short label: the file stem."""
+        return Path(self.path).stem
+
+    @property
+    def t0(self) -> float:
+        return float(self.t[0])
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    def samples(self, channel: str) -> tuple[np.ndarray, np.ndarray]:
+        """(times, values) of the non-missing samples of a measured channel."""
+        y = self.channels[channel]
+        ok = ~np.isnan(y)
+        return self.t[ok], y[ok]
+
+    def _input_grid(self, columns: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Columns sampled at different rows, each made linear between its own samples,
+        on the union of their sample times: (times (K',), values (K', len(columns)))."""
+        have = np.zeros(self.t.shape, bool)
+        for c in columns:
+            have |= ~np.isnan(c)
+        times = self.t[have]
+        vals = []
+        for c in columns:
+            ok = ~np.isnan(c)
+            vals.append(np.interp(times, self.t[ok], c[ok]))
+        return times, np.stack(vals, axis=1)
+
+    def voltage_profile(self, n_thrusters: int) -> VoltageProfile:
+        """The logged voltages of a free-mode log as a :class:`VoltageProfile` (n columns)."""
+        cols = [self.volts[k] for k in range(n_thrusters)]
+        times, v = self._input_grid(cols)
+        return VoltageProfile.sampled(times, v)
+
+    def bench_inputs(self) -> BenchInputs:
+        """The bench thrusters' voltages and inflows (0 where no U column) as BenchInputs."""
+        cols = [self.volts[k] for k in self.thrusters]
+        cols += [self.inflow.get(k, np.zeros_like(self.t)) for k in self.thrusters]
+        times, u = self._input_grid(cols)
+        m = len(self.thrusters)
+        return BenchInputs.sampled(times, u[:, :m], u[:, m:])
+
+
+
+def _parse_cell(text: str, path, line: int, column: str) -> float:
+    s = text.strip()
+    if not s:
+        return math.nan
+    try:
+        value = float(s)
+    except ValueError:
+        raise LogError(path, line, column, f"cannot parse {s!r} as a number") from None
+    if not math.isfinite(value):  # nan included: a missing sample is an empty cell
+        raise LogError(
+            path, line, column, f"non-finite value {s!r} (leave the cell empty for no sample)"
+        )
+    return value
+
+
+@dataclass
+class _Lines:
+    """A log file's lines sorted into metadata, the header and the data rows."""
+
+    metadata: dict = field(default_factory=dict)  # key -> value
+    meta_line: dict = field(default_factory=dict)  # key -> line number
+    header: list | None = None
+    header_line: int = 0
+    rows: list = field(default_factory=list)  # (line number, cells)
+
+
+@dataclass
+class _Columns:
+    """The header's columns by what they hold (thruster indices 0-based)."""
+
+    volts: dict  # thruster -> V<k> column
+    inflow: dict  # thruster -> U<k> column
+    measured: dict  # channel -> column
+    other: list  # columns the fit ignores
+    thrusters: tuple = ()  # the thrusters the log drives
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise LogError(path, None, None, f"cannot read log: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise LogError(path, None, None, f"not UTF-8 text: {exc.reason}") from None
+
+
+def _split_lines(path: Path, text: str) -> _Lines:
+    """Metadata (``# key: value`` before the header), the header, the rows; blank lines and
+    other comments skipped. A second, different ``mode`` is refused."""
+    out = _Lines()
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line:
+            continue
+        if line.startswith("#"):
+            entry = header_entry(line)
+            if entry is not None and out.header is None:
+                key, value = entry
+                if key in out.metadata and key == "mode" and out.metadata[key] != value:
+                    raise LogError(
+                        path, lineno, None, f"mode given twice ({out.metadata[key]!r}, {value!r})"
+                    )
+                out.metadata[key] = value
+                out.meta_line[key] = lineno
+            continue
+        if out.header is None:
+            out.header = [c.strip() for c in raw.split(",")]
+            out.header_line = lineno
+        else:
+            out.rows.append((lineno, raw.split(",")))
+    if out.header is None:
+        raise LogError(path, None, None, "no header line (expected t,V1,...)")
+    return out
+
+
+def _check_mode(path: Path, lines: _Lines, notes: list[str]) -> str:
+    mode = lines.metadata.get("mode", "free").strip().lower()
+    if "mode" not in lines.metadata:
+        notes.append("no '# mode:' line: assumed free")
+    if mode not in MODES:
+        raise LogError(
+            path, lines.meta_line.get("mode"), None,
+            f"unknown mode {lines.metadata['mode']!r} (expected one of: {', '.join(MODES)})",
+        )
+    return mode
+
+
+def _check_header(path: Path, header: list[str], header_line: int) -> None:
+    """Every column named, once; a ``t`` column."""
+    for j, name in enumerate(header):
+        if not name:
+            raise LogError(path, header_line, f"#{j + 1}", "empty column name in the header")
+        if header.index(name) != j:
+            raise LogError(path, header_line, name, "column given twice")
+    if "t" not in header:
+        raise LogError(path, header_line, "t", "no time column 't'")
+
+
+def _classify_columns(path: Path, header: list[str], header_line: int, n: int,
+                      vname: str) -> _Columns:
+    """Voltages, inflows, measured channels and the rest; a thruster number the vehicle does
+    not have is refused."""
+    cols = _Columns({}, {}, {}, [])
+    for name in header:
+        if name == "t":
+            continue
+        m = _INDEXED.fullmatch(name)
+        if m:
+            kind, k = m.group(1), int(m.group(2)) - 1
+            if not 0 <= k < n:
+                raise LogError(path, header_line, name, f"no thruster {k + 1}: {vname} has {n}")
+            if kind == "V":
+                cols.volts[k] = name
+            elif kind == "U":
+                cols.inflow[k] = name
+            else:
+                cols.measured[name] = name
+        elif name in BODY_CHANNELS:
+            cols.measured[name] = name
+        else:
+            cols.other.append(name)
+    return cols
+
+
+def _check_free_columns(path: Path, cols: _Columns, header_line: int, n: int, vname: str,
+                        notes: list[str]) -> None:
+    """A voltage for every thruster; inflow columns are ignored (noted)."""
+    for k in range(n):
+        if k not in cols.volts:
+            raise LogError(
+                path, header_line, f"V{k + 1}",
+                f"missing: a free-mode log needs a voltage column for each of the "
+                f"{n} thrusters of the {vname}",
+            )
+    cols.thrusters = tuple(range(n))
+    for _k, name in cols.inflow.items():
+        cols.other.append(name)
+        notes.append(f"{name}: inflow columns are bench inputs; ignored in free mode")
+    cols.inflow = {}
+
+
+def _check_bench_columns(path: Path, cols: _Columns, header_line: int,
+                         notes: list[str]) -> None:
+    """The V<k> columns say which thrusters are on the bench; inflows and thruster channels
+    only of those; body channels are ignored (noted)."""
+    if not cols.volts:
+        raise LogError(
+            path, header_line, None,
+            "bench log drives no thruster: no V<k> column says which are on the bench",
+        )
+    cols.thrusters = tuple(sorted(cols.volts))
+    for k, name in cols.inflow.items():
+        if k not in cols.volts:
+            raise LogError(path, header_line, name, f"inflow for thruster {k + 1}, which "
+                           f"is not on the bench (no V{k + 1} column)")
+    for name in list(cols.measured):
+        if name in BODY_CHANNELS:
+            del cols.measured[name]
+            cols.other.append(name)
+            notes.append(f"{name}: the vehicle is held in bench mode; column ignored")
+        else:
+            k = int(_INDEXED.fullmatch(name).group(2)) - 1
+            if k not in cols.volts:
+                raise LogError(path, header_line, name, f"thruster {k + 1} is not on the "
+                               f"bench (no V{k + 1} column)")
+
+
+def _parse_rows(path: Path, lines: _Lines, cols: _Columns):
+    """(numeric columns {name: (K,)}, other columns {name: [text]}, line numbers (K,)): every
+    row as long as the header, every numeric cell a finite number or empty."""
+    header = lines.header
+    if not lines.rows:
+        raise LogError(path, lines.header_line, None, "no data rows after the header")
+    ncol = len(header)
+    index = {name: j for j, name in enumerate(header)}
+    numeric = ["t", *cols.volts.values(), *cols.inflow.values(), *cols.measured]
+    data = {name: np.empty(len(lines.rows)) for name in numeric}
+    other = {name: [] for name in cols.other}
+    line_numbers = np.empty(len(lines.rows), dtype=np.int64)
+    for r, (lineno, cells) in enumerate(lines.rows):
+        if len(cells) != ncol:
+            raise LogError(
+                path, lineno, None, f"ragged row: {len(cells)} cells, the header has {ncol}"
+            )
+        line_numbers[r] = lineno
+        for name in numeric:
+            data[name][r] = _parse_cell(cells[index[name]], path, lineno, name)
+        for name in cols.other:
+            other[name].append(cells[index[name]].strip())
+    return data, other, line_numbers
+
+
+def _check_times(path: Path, t: np.ndarray, line_numbers: np.ndarray) -> None:
+    """A time on every row, strictly increasing."""
+    missing = np.isnan(t)
+    if missing.any():
+        r = int(np.argmax(missing))
+        raise LogError(path, int(line_numbers[r]), "t", "missing time (every row needs t)")
+    bad = np.diff(t) <= 0
+    if bad.any():
+        r = int(np.argmax(bad)) + 1
+        raise LogError(
+            path, int(line_numbers[r]), "t",
+            f"time {t[r]:g} s is not after the previous row's {t[r - 1]:g} s "
+            f"(line {int(line_numbers[r - 1])}): t must be strictly increasing",
+        )
+
+
+def _measured_samples(path: Path, data: dict, cols: _Columns, mode: str, header_line: int,
+                      notes: list[str]) -> dict:
+    """The measured channels with samples; every input column must have some, and at least
+    one channel."""
+    for name in [*cols.volts.values(), *cols.inflow.values()]:
+        if np.all(np.isnan(data[name])):
+            raise LogError(path, header_line, name, "input column has no samples")
+    channels = {}
+    for name in cols.measured:
+        if np.all(np.isnan(data[name])):
+            notes.append(f"{name}: no samples; not used")
+        else:
+            channels[name] = data[name]
+    if not channels:
+        expected = ", ".join(measured_channels(mode, cols.thrusters))
+        raise LogError(
+            path, header_line, None,
+            f"no measured channel with samples: a {mode}-mode log needs at least one of {expected}",
+        )
+    return channels
+
+
+def read_log(path: str | os.PathLike, vehicle: Vehicle | int) -> Log:
+    """Read and check a log CSV against a vehicle (or its number of thrusters).
+
+    Args:
+        path: the CSV file.
+        vehicle: the vehicle the log is for, or its thruster count n.
+
+    Returns:
+        The :class:`Log`.
+
+    Raises:
+        LogError: unreadable file; unknown mode; bad, duplicate or missing columns (``t``;
+            in free mode every ``V1..Vn``; in bench mode at least one ``V<k>``); a ragged row;
+            an unparsable or non-finite cell; a missing or non-increasing time; an input
+            column without samples; no measured channel at all. The message names the file,
+            line and column.
+    """
+    n = vehicle if isinstance(vehicle, int) else vehicle.n_thrusters
+    vname = "vehicle" if isinstance(vehicle, int) else f"vehicle {vehicle.name!r}"
+    path = Path(path)
+    lines = _split_lines(path, _read_text(path))
+    notes: list[str] = []
+    mode = _check_mode(path, lines, notes)
+    _check_header(path, lines.header, lines.header_line)
+    cols = _classify_columns(path, lines.header, lines.header_line, n, vname)
+    if mode == "free":
+        _check_free_columns(path, cols, lines.header_line, n, vname, notes)
+    else:
+        _check_bench_columns(path, cols, lines.header_line, notes)
+    explained = {note.split(":", 1)[0] for note in notes}
+    for name in cols.other:
+        if name not in explained:
+            notes.append(f"{name}: not a channel the fit uses; ignored")
+
+    data, other, line_numbers = _parse_rows(path, lines, cols)
+    _check_times(path, data["t"], line_numbers)
+    channels = _measured_samples(path, data, cols, mode, lines.header_line, notes)
+    return Log(
+        path=str(path),
+        mode=mode,
+        metadata=lines.metadata,
+        t=data["t"],
+        thrusters=cols.thrusters,
+        volts={k: data[name] for k, name in cols.volts.items()},
+        inflow={k: data[name] for k, name in cols.inflow.items()},
+        channels=channels,
+        other=other,
+        notes=tuple(notes),
+        lines=line_numbers,
+    )
