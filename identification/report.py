@@ -41,9 +41,8 @@ def leaf_of(path: str) -> str:
     return re.sub(r"(\[\d+\])+$", "", path)
 
 
-def report_dict(result: FitResult, truth: Vehicle | None = None) -> dict:
-    """The content of ``fit.json`` (see module docstring); ``truth`` adds the comparison."""
-    cmp = truth_comparison(result, truth) if truth is not None else {}
+def _parameters(result: FitResult, cmp: dict) -> dict:
+    """{scalar path: its estimate} (a tied group's entry under each of its paths)."""
     params = {}
     for e in result.estimates:
         entry = {
@@ -61,7 +60,12 @@ def report_dict(result: FitResult, truth: Vehicle | None = None) -> dict:
             entry.update({k: _num(v) for k, v in cmp[e.name].items()})
         for p in e.paths:
             params[p] = dict(entry)
-    channels = {
+    return params
+
+
+def _channels(result: FitResult) -> dict:
+    """{channel: fit quality and noise} over every log."""
+    return {
         c: {
             "nrmse": _num(f.nrmse),
             "fit_percent": _num(f.fit_percent),
@@ -74,6 +78,10 @@ def report_dict(result: FitResult, truth: Vehicle | None = None) -> dict:
         }
         for c, f in result.channels.items()
     }
+
+
+def _logs(result: FitResult) -> dict:
+    """{log name: its path, mode, duration and per-channel fit quality}."""
     logs = {}
     for log in result.problem.logs:
         logs[log.name] = {
@@ -86,11 +94,12 @@ def report_dict(result: FitResult, truth: Vehicle | None = None) -> dict:
                 for c, f in result.per_log.get(log.name, {}).items()
             },
         }
-    corr = [[_num(v) for v in row] for row in np.asarray(result.correlation)]
-    s = result.settings
+    return logs
+
+
+def _search(result: FitResult) -> dict:
+    """How the fit went: iterations, cost, times, the sizes of the problem, its rounds."""
     return {
-        "parameters": params,
-        "channels": channels,
         "iterations": int(result.iterations),
         "converged": bool(result.converged),
         "cost": _num(result.cost),
@@ -108,6 +117,18 @@ def report_dict(result: FitResult, truth: Vehicle | None = None) -> dict:
              "wall_time_s": _num(r.wall_time_s)}
             for r in result.rounds
         ],
+    }
+
+
+def report_dict(result: FitResult, truth: Vehicle | None = None) -> dict:
+    """The content of ``fit.json`` (see module docstring); ``truth`` adds the comparison."""
+    cmp = truth_comparison(result, truth) if truth is not None else {}
+    corr = [[_num(v) for v in row] for row in np.asarray(result.correlation)]
+    s = result.settings
+    return {
+        "parameters": _parameters(result, cmp),
+        "channels": _channels(result),
+        **_search(result),
         "initial_states": {
             st.name: {"value": _num(st.value), "initial": _num(st.initial),
                       "std_error": _num(st.std_error)}
@@ -124,7 +145,7 @@ def report_dict(result: FitResult, truth: Vehicle | None = None) -> dict:
             for c in result.checks
         ],
         "notes": list(result.notes),
-        "logs": logs,
+        "logs": _logs(result),
         "settings": {
             "dt": s.dt, "interpolation": s.interpolation, "piece_s": s.piece,
             "segment_s": s.segment, "free_initial": list(s.free_initial),

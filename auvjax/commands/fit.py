@@ -12,9 +12,11 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
+from auvjax import state as st
 from auvjax.commands import common
 from auvjax.errors import UserError
 
@@ -72,6 +74,16 @@ def _bound(text: str):
 def register(sub) -> None:
     p = sub.add_parser("fit", help=HELP, description=HELP + ".")
     common.add_vehicle_argument(p)
+    _add_problem_arguments(p)
+    _add_simulation_arguments(p)
+    _add_search_arguments(p)
+    _add_verdict_arguments(p)
+    _add_output_arguments(p)
+    p.set_defaults(func=run)
+
+
+def _add_problem_arguments(p) -> None:
+    """The logs, what is fitted (free values, ties, bounds, transforms) and the noise."""
     p.add_argument(
         "logs", nargs="+", metavar="LOG.csv", help="log files (formats.md), free or bench mode"
     )
@@ -112,6 +124,10 @@ def register(sub) -> None:
         help="noise std of a channel (or of every Omega<k> with Omega=...); "
         "channels not given are estimated from the data and the residuals",
     )
+
+def _add_simulation_arguments(p) -> None:
+    """The optimiser, and how the logs are simulated: step, interpolation, pieces, shooting,
+    free initial states."""
     p.add_argument(
         "--optimizer",
         choices=("lm", "bfgs"),
@@ -162,6 +178,9 @@ def register(sub) -> None:
         help="a channel's sample within this many seconds of a log's start gives its initial "
         "value (default 0.25)",
     )
+
+def _add_search_arguments(p) -> None:
+    """When the fit stops, its global stage and its noise rounds."""
     p.add_argument("--max-iterations", type=int, default=500,
                    help="iteration limit of each final fit (default 500; the fit stops on "
                    "convergence)")
@@ -180,6 +199,9 @@ def register(sub) -> None:
         help="refits while estimating the noise of channels whose data show none from the "
         "residuals (default 3); channels with a given or visible noise keep it",
     )
+
+def _add_verdict_arguments(p) -> None:
+    """Identifiability thresholds, starting values, overrides and the --truth comparison."""
     p.add_argument(
         "--rse-threshold",
         type=float,
@@ -206,6 +228,9 @@ def register(sub) -> None:
         metavar="VEHICLE",
         help="synthetic studies: compare the fit with this vehicle (report + table)",
     )
+
+def _add_output_arguments(p) -> None:
+    """The files written and what is printed."""
     p.add_argument("--out", help="fitted vehicle TOML to write")
     p.add_argument("--report", help="fit.json to write")
     p.add_argument(
@@ -213,13 +238,49 @@ def register(sub) -> None:
     )
     common.add_yes_argument(p)
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    p.set_defaults(func=run)
+
+
+class _Options(NamedTuple):
+    """The parsed values of the repeatable NAME=VALUE options and --free-initial."""
+
+    bounds: dict
+    transforms: dict
+    noise: dict
+    start: dict
+    free_initial: tuple
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvjax.errors import UserError
-
     t_start = time.perf_counter()
+    check_options(args)
+    opts = parse_options(args)
+
+    from auvjax.vehicle import load_vehicle
+    from identification import read_log
+    from identification.objective import expand_state_names
+    from identification.parameters import ParameterSpace
+
+    vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
+    truth = load_vehicle(args.truth) if args.truth else None
+    logs = [read_log(path, vehicle) for path in args.logs]
+    check_output_paths(args, logs)
+    elements = expand_state_names(opts.free_initial, vehicle.n_thrusters)
+    space = ParameterSpace(vehicle, args.free, tie=args.tie, bounds=opts.bounds,
+                           transforms=opts.transforms)
+    check_start(vehicle, space, opts.start)
+    check_data(args, logs, space, elements, opts.noise, vehicle.n_thrusters)
+    common.enable_compilation_cache()
+    say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
+    method = choose_step(args, vehicle, logs, space, elements, say)
+    result = run_fit(args, opts, vehicle, logs, method, say)
+    written = write_outputs(args, result, truth)
+    if not args.quiet:
+        print_result(result, truth, written, t_start)
+    return 0 if result.converged else 1
+
+
+def check_options(args: argparse.Namespace) -> None:
+    """--dt (a number or auto: made a float or "auto" in ``args``) and the numeric options."""
     if str(args.dt).strip().lower() == "auto":
         args.dt = "auto"
     else:
@@ -245,57 +306,58 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.rse_threshold or not 0 < args.corr_threshold <= 1:
         raise UserError("--rse-threshold must be > 0 and --corr-threshold in (0, 1]")
 
-    bounds = _assignments(args.bound, "bound", _bound)
-    transforms = _assignments(args.transform, "transform", str)
-    noise = _assignments(args.noise, "noise", _number)
-    start = _assignments(args.start, "start", _number)
-    free_initial = tuple(n.strip() for n in args.free_initial.split(",") if n.strip())
 
-    from auvjax.vehicle import load_vehicle
-    from identification import Settings, fit, read_log
-    from identification.objective import expand_state_names
-    from identification.parameters import ParameterSpace
+def parse_options(args: argparse.Namespace) -> _Options:
+    """--bound, --transform, --noise, --start and --free-initial, parsed."""
+    return _Options(
+        bounds=_assignments(args.bound, "bound", _bound),
+        transforms=_assignments(args.transform, "transform", str),
+        noise=_assignments(args.noise, "noise", _number),
+        start=_assignments(args.start, "start", _number),
+        free_initial=tuple(n.strip() for n in args.free_initial.split(",") if n.strip()),
+    )
 
-    vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
-    truth = load_vehicle(args.truth) if args.truth else None
-    logs = [read_log(path, vehicle) for path in args.logs]
-    check_output_paths(args, logs)
-    elements = expand_state_names(free_initial, vehicle.n_thrusters)
-    space = ParameterSpace(vehicle, args.free, tie=args.tie, bounds=bounds, transforms=transforms)
-    check_start(vehicle, space, start)
-    check_data(args, logs, space, elements, noise, vehicle.n_thrusters)
-    common.enable_compilation_cache()
-    say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
-    method = "rk4"
-    if args.dt == "auto":
-        from auvjax.stepsize import StepError, parse_tol
-        from identification.steps import choose_fit_step
 
-        try:
-            args.dt, method, _ = choose_fit_step(vehicle, logs, parse_tol(args.tol), say)
-        except StepError as exc:
-            raise UserError(f"{', '.join(str(p) for p in args.logs)}: {exc}") from None
-        n_samples = sum(int(np.count_nonzero(~np.isnan(y))) for log in logs
-                        for y in log.channels.values())
-        n_free = space.n + sum(len(elements) for log in logs if log.mode == "free")
-        check_memory(args, logs, n_free, n_samples, vehicle.n_thrusters)
+def choose_step(args: argparse.Namespace, vehicle, logs, space, elements, say) -> str:
+    """The fit's method; with --dt auto, the step chosen on the logs' inputs (set in
+    ``args.dt``) and the memory check at that step."""
+    if args.dt != "auto":
+        return "rk4"
+    from auvjax.stepsize import StepError, parse_tol
+    from identification.steps import choose_fit_step
+
+    try:
+        args.dt, method, _ = choose_fit_step(vehicle, logs, parse_tol(args.tol), say)
+    except StepError as exc:
+        raise UserError(f"{', '.join(str(p) for p in args.logs)}: {exc}") from None
+    n_samples = sum(int(np.count_nonzero(~np.isnan(y))) for log in logs
+                    for y in log.channels.values())
+    n_free = space.n + sum(len(elements) for log in logs if log.mode == "free")
+    check_memory(args, logs, n_free, n_samples, vehicle.n_thrusters)
+    return method
+
+
+def run_fit(args: argparse.Namespace, opts: _Options, vehicle, logs, method: str, say):
+    """:func:`identification.fit` with the command's options."""
+    from identification import Settings, fit
+
     settings = Settings(
         dt=args.dt,
         method=method,
         interpolation=args.interpolation,
         piece=args.piece,
         segment=args.segment,
-        free_initial=free_initial,
+        free_initial=opts.free_initial,
         initial_window=args.initial_window,
     )
-    result = fit(
+    return fit(
         vehicle,
         logs,
         args.free,
         tie=args.tie,
-        bounds=bounds,
-        transforms=transforms,
-        noise=noise,
+        bounds=opts.bounds,
+        transforms=opts.transforms,
+        noise=opts.noise,
         optimizer=args.optimizer,
         settings=settings,
         max_iterations=args.max_iterations,
@@ -307,11 +369,14 @@ def run(args: argparse.Namespace) -> int:
         rse_threshold=args.rse_threshold,
         corr_threshold=args.corr_threshold,
         gradient=args.gradient,
-        start=start or None,
+        start=opts.start or None,
         progress=say,
     )
 
-    from identification.report import format_summary, save_fitted_vehicle, write_report
+
+def write_outputs(args: argparse.Namespace, result, truth) -> list[str]:
+    """--out (only a vehicle that loading would accept), --report, --plot: the files written."""
+    from identification.report import save_fitted_vehicle, write_report
 
     if args.out:  # never write a vehicle file that loading it would refuse
         from auvjax.vehicle import VehicleError, check_vehicle
@@ -334,19 +399,24 @@ def run(args: argparse.Namespace) -> int:
         from identification.plots import plot_fit
 
         written += [str(p) for p in plot_fit(result, args.plot, truth)]
-    if not args.quiet:
-        print(format_summary(result, truth))
-        for w in result.warnings:
-            print(f"warning: {w}")
-        print(
-            f"fit: {'converged' if result.converged else 'NOT converged'} ({result.message}); "
-            f"{result.iterations} iterations, cost {result.cost:.8g}; "
-            f"{result.wall_time_s:.1f} s (compile {result.compile_time_s:.1f} s); command total "
-            f"{time.perf_counter() - t_start:.1f} s after imports"
-        )
-        for w in written:
-            print(f"wrote {w}")
-    return 0 if result.converged else 1
+    return written
+
+
+def print_result(result, truth, written: list[str], t_start: float) -> None:
+    """The summary tables, warnings, the fit's outcome and timing, the files written."""
+    from identification.report import format_summary
+
+    print(format_summary(result, truth))
+    for w in result.warnings:
+        print(f"warning: {w}")
+    print(
+        f"fit: {'converged' if result.converged else 'NOT converged'} ({result.message}); "
+        f"{result.iterations} iterations, cost {result.cost:.8g}; "
+        f"{result.wall_time_s:.1f} s (compile {result.compile_time_s:.1f} s); command total "
+        f"{time.perf_counter() - t_start:.1f} s after imports"
+    )
+    for w in written:
+        print(f"wrote {w}")
 
 
 def check_output_paths(args: argparse.Namespace, logs) -> None:
@@ -445,7 +515,7 @@ def check_data(args: argparse.Namespace, logs, space, elements, noise, n_thruste
 def check_memory(args, logs, n_free: int, n_samples: int, n_thrusters: int) -> None:
     """Memory: the states of every step with one tangent per free value, the Jacobian."""
     steps = sum(math.ceil(log.duration / args.dt) for log in logs)
-    n_state = 12 + 2 * n_thrusters
+    n_state = st.size(n_thrusters)
     nbytes = 8.0 * (steps * n_state * (1 + n_free) + 3 * n_samples * n_free)
     common.check_cost(f"the logs ({steps:,} steps at --dt {args.dt:g}, {n_free} free "
                       "values)", 0.0, nbytes, args.yes)

@@ -51,10 +51,39 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvjax.errors import UserError
-    from auvjax.integrate import time_grid
-    from auvjax.logfile import write_log
     from auvjax.vehicle import load_vehicle, save_vehicle
+    from identification import synthetic
+    from identification.sensors import load_sensors
+
+    names = check_options(args)
+    base = load_vehicle(args.vehicle)
+    # rates must divide the logs' 100 Hz row rate (synthetic.make_free_log's base rate)
+    sensors = load_sensors(args.sensors, base.n_thrusters, "free", base_rate=100.0)
+    bench_sensors = (load_sensors(args.bench_sensors, mode="bench", base_rate=100.0)
+                     if args.bench else None)
+    perturbed = {} if args.unperturbed else synthetic.perturbation(base)
+    if args.set:
+        perturbed.update(common.parse_assignments(base, args.set))
+    truth = common.apply_overrides(base, perturbed, "--set" if args.set else "perturbation")
+    bench = bench_thrusters(truth, args.bench)
+    out = Path(args.out_dir)
+    check_outputs_and_cost(args, truth, names, bench)
+    say = (lambda s: None) if args.quiet else print
+    changed = synthetic.truth_table(truth, list(perturbed))
+    say(f"truth: {args.vehicle}" + (" with " if changed else " as it is") + ", ".join(
+        f"{k}={v:g}" for k, v in changed.items()))
+    # Every run first, then the files: a run that fails leaves no set of logs half made.
+    logs = make_logs(args, truth, names, bench, sensors, bench_sensors)
+    write_logs(logs, say)
+    save_vehicle(truth, out / "truth.toml",
+                 header="truth of a synthetic identification study (auvjax make-logs)")
+    say(f"wrote {out / 'truth.toml'}")
+    return 0
+
+
+def check_options(args: argparse.Namespace) -> list[str]:
+    """The manoeuvres asked for (known names), and the numeric options."""
+    from auvjax.errors import UserError
     from identification import synthetic
 
     names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
@@ -69,19 +98,15 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--{name}: must be a positive number, got {v!r}")
     if args.gaps < 0:
         raise UserError("--gaps must be >= 0")
-    from identification.sensors import load_sensors
+    return names
 
-    base = load_vehicle(args.vehicle)
-    # rates must divide the logs' 100 Hz row rate (synthetic.make_free_log's base rate)
-    sensors = load_sensors(args.sensors, base.n_thrusters, "free", base_rate=100.0)
-    bench_sensors = (load_sensors(args.bench_sensors, mode="bench", base_rate=100.0)
-                     if args.bench else None)
-    perturbed = {} if args.unperturbed else synthetic.perturbation(base)
-    if args.set:
-        perturbed.update(common.parse_assignments(base, args.set))
-    truth = common.apply_overrides(base, perturbed, "--set" if args.set else "perturbation")
+
+def bench_thrusters(truth, items: list[str]) -> list[int]:
+    """The --bench thrusters (names or 1-based numbers) as 0-based indices."""
+    from auvjax.errors import UserError
+
     bench = []
-    for item in args.bench:
+    for item in items:
         if item in truth.thruster_names:
             bench.append(truth.thruster_names.index(item))
         elif item.isdigit() and 1 <= int(item) <= truth.n_thrusters:
@@ -89,6 +114,16 @@ def run(args: argparse.Namespace) -> int:
         else:
             raise UserError(f"--bench {item!r}: not a thruster of {truth.name} "
                             f"({', '.join(truth.thruster_names)} or 1..{truth.n_thrusters})")
+    return bench
+
+
+def check_outputs_and_cost(args: argparse.Namespace, truth, names: list[str],
+                           bench: list[int]) -> None:
+    """The output folder and files, and each run's steps and memory, before any compute."""
+    from auvjax.errors import UserError
+    from auvjax.integrate import time_grid
+    from identification import synthetic
+
     out = Path(args.out_dir)
     common.check_output_folder("--out-dir", args.out_dir)
     files = [out / "truth.toml", *(out / f"{n}.csv" for n in names)]
@@ -105,11 +140,14 @@ def run(args: argparse.Namespace) -> int:
         seconds, nbytes = common.run_cost(k * n_out, n_out, truth.n_thrusters)
         common.check_cost(f"{what} at --dt {args.dt:g}: {k * n_out:,} RK4 steps",
                           seconds, nbytes, args.yes)
-    say = (lambda s: None) if args.quiet else print
-    changed = synthetic.truth_table(truth, list(perturbed))
-    say(f"truth: {args.vehicle}" + (" with " if changed else " as it is") + ", ".join(
-        f"{k}={v:g}" for k, v in changed.items()))
-    # Every run first, then the files: a run that fails leaves no set of logs half made.
+
+
+def make_logs(args: argparse.Namespace, truth, names: list[str], bench: list[int], sensors,
+              bench_sensors) -> list[tuple]:
+    """Every log, in memory: [(path, (columns, metadata, order), note)]."""
+    from identification import synthetic
+
+    out = Path(args.out_dir)
     logs = []
     for i, name in enumerate(names):
         cols, meta, order = synthetic.make_free_log(
@@ -125,10 +163,12 @@ def run(args: argparse.Namespace) -> int:
         )
         logs.append((out / f"bench-{truth.thrusters[k].name}.csv", (cols, meta, order),
                      f"{args.bench_duration:g} s; quadrants {meta['quadrants']}"))
+    return logs
+
+
+def write_logs(logs: list[tuple], say) -> None:
+    from auvjax.logfile import write_log
+
     for path, log, note in logs:
         write_log(path, *log)
         say(f"wrote {path} ({note})")
-    save_vehicle(truth, out / "truth.toml",
-                 header="truth of a synthetic identification study (auvjax make-logs)")
-    say(f"wrote {out / 'truth.toml'}")
-    return 0
