@@ -129,7 +129,7 @@ class _Sources:
         return kin.dot(c.d, kin.add(v_B, kin.cross(w_B, c.r)))
 
     def body_channel(self, name: str):
-        i = BODY_OUTPUTS.index(name) % 3
+        i = BODY_OUTPUTS.index(name) % 3  # BODY_OUTPUTS is triples: component i of one
         if name in ("x", "y", "z"):
             return self.state().pos[i]
         if name in ("phi", "theta", "psi"):
