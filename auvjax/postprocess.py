@@ -73,10 +73,10 @@ class _Sources:
     """What one call's channels are computed from; each derived quantity made once, on first
     use (so a subset costs only what it needs)."""
 
-    def __init__(self, vehicle: Vehicle, Ua, Omega, volts, inflow=None, x=None):
+    def __init__(self, vehicle: Vehicle, Ua, Omega, volts, inflow=None, x=None, state=None):
         self.vehicle, self.Ua, self.Omega, self.volts = vehicle, Ua, Omega, volts
         self.imposed_inflow, self.x = inflow, x
-        self.memo = {}
+        self.memo = {} if state is None else {"state": state}
 
     def once(self, key, make):
         if key not in self.memo:
@@ -99,8 +99,16 @@ class _Sources:
         return self.once("body", make)
 
     def evaluation(self) -> dynamics.Evaluation:
-        return self.once("evaluation", lambda: dynamics.evaluate(
-            self.x, dynamics.coefficients(self.vehicle), self.volts))
+        """The model's derivative evaluation; what it computes on the way (body velocity,
+        inflows, thrusts, blade forces) is taken from it, not computed a second time."""
+        def make():
+            ev = dynamics.evaluate(self.x, dynamics.coefficients(self.vehicle), self.volts)
+            self.memo.setdefault("body", (ev.v_B, ev.omega_B))
+            for k in range(len(ev.thrust)):
+                self.memo.setdefault(("forces", k), (ev.thrust[k], ev.blade_force[k]))
+                self.memo.setdefault(("inflow", k), ev.inflow[k])
+            return ev
+        return self.once("evaluation", make)
 
     def coefficients(self, k: int) -> thr.ThrusterCoefficients:
         return self.once(("coefficients", k), lambda: thr.coefficients(
@@ -124,9 +132,12 @@ class _Sources:
         """U = d . (v_B + omega_B x r): the water's speed along the axis (or the imposed one)."""
         if self.imposed_inflow is not None:
             return self.imposed_inflow[k]
-        v_B, w_B = self.body_velocity()
-        c = self.coefficients(k)
-        return kin.dot(c.d, kin.add(v_B, kin.cross(w_B, c.r)))
+
+        def make():
+            v_B, w_B = self.body_velocity()
+            c = self.coefficients(k)
+            return kin.dot(c.d, kin.add(v_B, kin.cross(w_B, c.r)))
+        return self.once(("inflow", k), make)
 
     def body_channel(self, name: str):
         i = BODY_OUTPUTS.index(name) % 3  # BODY_OUTPUTS is triples: component i of one
@@ -189,7 +200,12 @@ def compute_channels(vehicle: Vehicle, names: Sequence[str], Ua, Omega, volts, *
     Raises:
         ValueError: an unknown name, or a body channel without a state.
     """
-    src = _Sources(vehicle, Ua, Omega, volts, inflow=inflow, x=x)
+    return _compute(_Sources(vehicle, Ua, Omega, volts, inflow=inflow, x=x), names)
+
+
+def _compute(src: _Sources, names: Sequence[str]) -> list[jax.Array]:
+    if any(c in ("udot", "vdot", "wdot") for c in names):
+        src.evaluation()  # first, so that what it computes on the way is not computed again
     return [src.channel(c) for c in names]
 
 
@@ -197,7 +213,7 @@ def state_channels(vehicle: Vehicle, x, volts, names: Sequence[str]) -> list[jax
     """The named channels of free states: x (12 + 2n, *batch), volts (n, *batch) (time or a
     sweep's variants as batch axes)."""
     s = st.split(x)
-    return compute_channels(vehicle, names, s.Ua, s.Omega, volts, x=x)
+    return _compute(_Sources(vehicle, s.Ua, s.Omega, volts, x=x, state=s), names)
 
 
 def bench_channels(vehicle: Vehicle, thrusters: Sequence[int], z, inputs,
@@ -213,7 +229,8 @@ def bench_channels(vehicle: Vehicle, thrusters: Sequence[int], z, inputs,
     Ua = {k: z[2 * i] for i, k in enumerate(thrusters)}
     Omega = {k: z[2 * i + 1] for i, k in enumerate(thrusters)}
     volts = {k: inputs[i] for i, k in enumerate(thrusters)}
-    inflow = {k: inputs[m + i] for i, k in enumerate(thrusters)}
+    inflow = ({k: inputs[m + i] for i, k in enumerate(thrusters)}
+              if any(c.startswith("inflow") for c in names) else {})
     return compute_channels(vehicle, names, Ua, Omega, volts, inflow=inflow)
 
 
