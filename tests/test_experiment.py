@@ -102,7 +102,7 @@ def test_design_gradient_matches_finite_differences(model, objective):
     F_rest = jnp.eye(P) + objective.screen(design(model, 7), jnp.zeros((P, P)), 10.0)[3]
     a = design(model, 5) * 2.0  # large voltages: the path leaves the small tank (penalty on)
     mu = 10.0
-    (val, (c, p, vmax, S)), g = objective.value_and_grad(a, F_rest, mu)
+    (val, (c, p, vmax, S)), g = objective.gradient(a, F_rest, mu)
     assert float(p) > 0 and float(vmax) > 0
     g = np.asarray(g)
     assert np.all(np.isfinite(g)) and np.abs(g).max() > 1e-3

@@ -235,8 +235,10 @@ class ExperimentModel:
         x0 = self.x_rest.at[self.nuisance_index].add(q)
         v_full = self.W_full @ v_knots
         v_half = self.W_half @ v_knots
+        # no checkpointing: the reverse pass keeps every step's tangents (0.5 GB for a 30 s
+        # run) and runs 3x faster than recomputing them
         xs, _ = integrate.rollout(veh, x0, v_full, v_half, jnp.asarray(self.dt), 1,
-                                  checkpoint=True, stage_loop=True)
+                                  checkpoint=False, stage_loop=True)
         y = self.model.channels(veh, xs, v_full, self.channels)
         return y * self.weights, xs
 
@@ -434,6 +436,8 @@ class DesignObjective:
             return c + mu * p, (c, p, vmax, Ss[0])
 
         self.value_and_grad = jax.jit(jax.value_and_grad(run, has_aux=True))
+        self._compiled = None
+        self._thread = None
 
         def screen(a, F_rest, mu):
             v = grid.volts(a)
@@ -445,6 +449,27 @@ class DesignObjective:
         self.screen = jax.jit(screen)
         self.states = jax.jit(lambda a: jax.vmap(lambda th: em.paths(veh, th, grid.volts(a)))(
             jnp.concatenate([em.theta0[None], draws])))
+
+
+    def compile_in_background(self, a, F_rest, mu) -> None:
+        """Start compiling the gradient program in a thread (XLA releases the GIL), so that
+        the screening of random starts runs meanwhile."""
+        import threading
+
+        def work():
+            self._compiled = self.value_and_grad.lower(a, F_rest, jnp.asarray(mu)).compile()
+
+        self._thread = threading.Thread(target=work, daemon=True)
+        self._thread.start()
+
+    def gradient(self, a, F_rest, mu):
+        """(value, (criterion, penalty, largest violation, S)), gradient in a."""
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        if self._compiled is not None:
+            return self._compiled(a, F_rest, jnp.asarray(mu))
+        return self.value_and_grad(a, F_rest, jnp.asarray(mu))
 
 
 class _Adam:
@@ -494,6 +519,9 @@ def optimize_inputs(em: ExperimentModel, tank: Tank, ps: PlanSettings,
     rng = np.random.default_rng(ps.seed)
     shape = (grid.n_knots - 1, em.vehicle.n_thrusters)
     mu = ps.penalty
+    if ps.iterations and objective is None:
+        obj.compile_in_background(_random_design(np.random.default_rng(0), shape),
+                                  jnp.zeros((P, P)), mu)
     A, S = [], []
     for r in range(ps.runs):
         F_rest = prior + sum(S, jnp.zeros((P, P)))
@@ -515,7 +543,7 @@ def optimize_inputs(em: ExperimentModel, tank: Tank, ps: PlanSettings,
         worst_v = 0.0
         for r in range(ps.runs):
             F_rest = prior + sum((S[q] for q in range(ps.runs) if q != r), jnp.zeros((P, P)))
-            (val, (c, p, vmax, Sr)), g = obj.value_and_grad(opt[r].a, F_rest, mu)
+            (val, (c, p, vmax, Sr)), g = obj.gradient(opt[r].a, F_rest, mu)
             S[r] = Sr
             worst_v = max(worst_v, float(vmax))
             if np.all(np.isfinite(np.asarray(g))):
