@@ -258,8 +258,9 @@ def _expand(suite, n):
     return out
 
 
-def make_log(q, run, pose, suite, rng, gaps=1):
-    """(columns, order) of one free-swimming log of the prepared numpy parameters q."""
+def make_log(q, run, pose, suite, rng, gaps=1, return_clean=False):
+    """(columns, order, max |theta|, evaluations) of one free-swimming log of the prepared
+    numpy parameters q; with ``return_clean`` also the noise-free channels at every row."""
     name, duration, prof = run
     n = q["n"]
     t = np.arange(round(duration * BASE_RATE) + 1) / BASE_RATE
@@ -288,7 +289,8 @@ def make_log(q, run, pose, suite, rng, gaps=1):
             y[(t >= start) & (t < start + length)] = np.nan
         cols[c] = y
         order.append(c)
-    return cols, order, float(np.max(np.abs(sol.y[10]))), int(sol.nfev)
+    out = (cols, order, float(np.max(np.abs(sol.y[10]))), int(sol.nfev))
+    return (*out, clean) if return_clean else out
 
 
 def write_case(case: Case, folder: Path) -> dict:

@@ -608,11 +608,131 @@ modest. So the propeller size is sufficient, and the speed of about 0.7 m/s (1.4
 what these motors can give: the limit is the motor, as insight 1 says."""),
     ]
 
+# ---------------------------------------------------------------------------------------------
+# 04: plan a tank test
+
+
+def notebook_04():
+    return [
+        md("""
+# 04 · Plan a tank test
+
+Tank time is the expensive part of identification. Before the vehicle gets wet, the
+simulator can say what a set of runs will identify: the sensitivities of every logged channel
+to every free coefficient are exact (forward mode through the simulator), so the Fisher
+information of the logs, and from it the standard errors a fit will report, can be predicted.
+And because that prediction is differentiable in the thruster inputs, the inputs can be
+optimised for it, inside the tank's walls. This notebook goes from a sensor suite and a tank to
+a plan (`auvjax plan --tank`), compares it with the usual manoeuvres, and then swims the plan on
+a vehicle whose coefficients are 30% off the planning values to see the realised errors."""),
+        code(SETUP + """
+import tempfile
+from pathlib import Path
+
+from auvjax.design import experiment as ex
+from auvjax.design import plan_plots
+from auvjax.design.planning import predict
+from auvjax.logfile import write_log
+from auvjax.scenarios import Scenario
+from identification import fit, read_log, synthetic
+from identification.sensors import load_sensors
+""" + MPL + """
+vehicle = auvjax.load_vehicle("auviking")
+free = "drag.cd,drag.rotational,thrusters.*.gamma,thrusters.*.dbeta"
+suite = load_sensors("ahrs-dvl-tach", vehicle.n_thrusters, "free", base_rate=100.0)
+tank = ex.parse_tank("20x8x4")                  # 20 m x 8 m x 4 m, start at its centre
+runs, duration = (2, 10.0) if QUICK else (4, 30.0)
+print("quick mode:", QUICK, "|", runs, "runs of", duration, "s | sensors:",
+      {c: (s.rate, s.noise) for c, s in suite.items()})"""),
+        md("""
+## What the usual manoeuvres would identify
+
+The standard identification runs (dive, surge, turn, zigzag), each a quarter of the tank time,
+logged by the same sensors. The prediction is the fit's own linearisation of noise-free logs
+of these runs, with each run's initial pose and velocities free as the fit has them."""),
+        code("""
+each = runs * duration / len(synthetic.SCENARIOS)
+standard = [synthetic.SCENARIOS[n].with_times(duration=each) for n in synthetic.SCENARIOS]
+std = predict(vehicle, standard, free, suite)
+for e in std.estimates:
+    print(f"{e.name:28s} rel. std error {100 * e.relative_std_error:8.3g}%  "
+          f"{'identifiable' if e.identifiable else 'NOT: ' + '; '.join(e.reasons)}")"""),
+        md("""
+## The plan
+
+Each run's thruster voltages are piecewise linear on 2.5 s knots within +-12 V, from rest at
+the tank's centre. The criterion is D-optimal (log det of the information in log-coefficients)
+and the constraints (0.5 m from every wall, the floor and the surface; roll and pitch under
+30 deg) hold on the predicted path at the planning values and at coefficients 30% away.
+Random starts are screened first, then every run's knots descend the criterion's gradient."""),
+        code("""
+grid = ex.InputGrid(duration, 2.5, 12.0, vehicle.n_thrusters)
+model = ex.ExperimentModel(vehicle, free, suite, grid)
+settings = ex.PlanSettings(runs=runs, iterations=4 if QUICK else 40, starts=2 if QUICK else 8)
+log_lines = []
+plan = ex.optimize_inputs(model, tank, settings, progress=log_lines.append)
+print("\\n".join(log_lines[: runs] + log_lines[-3:]))
+print(f"optimised in {plan.seconds:.0f} s; least margin to the tank: "
+      f"{plan.margins.min():.2f} m (planning values), {plan.margins_draws.min():.2f} m (draws)")
+plan_plots.plot_inputs(None, plan, vehicle.thruster_names);"""),
+        code("""
+plan_plots.plot_paths(None, plan, tank);"""),
+        md("""
+The runs as scenarios (what `auvjax plan` writes as `run1.toml`, ...), predicted with the same
+machinery as the standard manoeuvres:"""),
+        code("""
+s = tank.start_point()
+scenarios = [Scenario(f"run{r + 1}", duration, grid.breakpoints(plan.volts[r]),
+                      initial={"x": s[0], "y": s[1], "z": s[2]}) for r in range(runs)]
+pred = predict(vehicle, scenarios, free, suite)
+names = [e.name for e in pred.estimates]
+plan_plots.plot_errors(None, names, [e.relative_std_error for e in pred.estimates],
+                       [e.relative_std_error for e in std.estimates], 0.02);
+print(f"D criterion: plan {pred.log_det:.5g}, standard {std.log_det:.5g}; largest relative "
+      f"std error: plan {100 * pred.worst_rse:.3g}%, standard {100 * std.worst_rse:.3g}%")"""),
+        md("""
+## Swim it: realised against predicted
+
+The plan's runs on a vehicle whose free coefficients are all 30% above the planning values,
+logged with the suite's noise, then fitted from the planning values. A plan is only useful if
+its prediction holds there: the errors within a few standard errors, the standard errors near
+the predicted ones. (`benchmarks/plan_validation.py` does this on logs of the independent
+plain-numpy model over several truths.)"""),
+        code("""
+values = {p.paths[0]: float(v) * 1.3 for p, v in
+          zip(model.space.params, model.space.values(model.space.theta0()))}
+truth = auvjax.set_values(vehicle, {q: values[p.paths[0]] for p in model.space.params
+                                    for q in p.paths})
+folder = Path(tempfile.mkdtemp(prefix="auvjax-plan-"))
+logs = []
+for i, sc in enumerate(scenarios):
+    cols, meta, order = synthetic.make_free_log(truth, sc, seed=i, sensors=suite, rate=100.0)
+    write_log(folder / f"{sc.name}.csv", cols, meta, order)
+    logs.append(read_log(folder / f"{sc.name}.csv", vehicle))
+res = fit(vehicle, logs, free, progress=None)
+print("fit converged:", res.converged)
+print(f"{'coefficient':28s} {'true':>8s} {'fitted':>8s} {'err/se':>7s} {'se/pred':>8s}")
+for e, p in zip(res.estimates, pred.estimates):
+    true = values[model.space.params[names.index(e.name)].paths[0]]
+    print(f"{e.name:28s} {true:8.4g} {e.value:8.4g} {(e.value - true) / e.std_error:7.2f} "
+          f"{e.std_error / p.std_error:8.2f}")"""),
+        md("""
+From the command line the same plan, with its run files, report and figures:
+
+```
+auvjax plan auviking --free "drag.cd,drag.rotational,thrusters.*.gamma,thrusters.*.dbeta" \\
+    --sensors ahrs-dvl-tach --tank 20x8x4 --runs 4 --duration 30 --out plan/
+```
+"""),
+    ]
+
+
 
 NOTEBOOKS = {
     "01_auviking_model.ipynb": notebook_01,
     "02_identify_from_tank_logs.ipynb": notebook_02,
     "03_thruster_placement.ipynb": notebook_03,
+    "04_plan_a_tank_test.ipynb": notebook_04,
 }
 
 

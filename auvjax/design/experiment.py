@@ -422,54 +422,75 @@ class DesignObjective:
             tilt = jnp.maximum(jnp.abs(ang) - lim, 0.0) / lim  # 1: the limit exceeded by 100%
             return jnp.concatenate([over, tilt], axis=-1)
 
-        def penalty(v, xs0):
-            xs = jax.vmap(lambda th: em.paths(veh, th, v))(draws) if draws.shape[0] else \
-                xs0[None]
-            viol = jnp.concatenate([violation(xs0)[None], violation(xs)], axis=0)
+        def draws_penalty(v):
+            if not draws.shape[0]:
+                return jnp.zeros(()), jnp.zeros(())
+            viol = violation(jax.vmap(lambda th: em.paths(veh, th, v))(draws))
+            return jnp.sum(viol * viol) * dt, jnp.max(viol)
+
+        def own_penalty(xs0):
+            viol = violation(xs0)
             return jnp.sum(viol * viol) * dt, jnp.max(viol)
 
         def run(a, F_rest, mu):
             v = grid.volts(a)
             Ss, xss = jax.vmap(lambda th: em.run_information(veh, th, v))(thetas)
             c = jnp.mean(jax.vmap(lambda S: criterion_value(F_rest + S, ps.criterion))(Ss))
-            p, vmax = penalty(v, xss[0])
+            p, vmax = own_penalty(xss[0])
             return c + mu * p, (c, p, vmax, Ss[0])
 
+        def at_draws(a, mu):
+            p, vmax = draws_penalty(grid.volts(a))
+            return mu * p, (p, vmax)
+
+        # Two gradient programs (the criterion with the path at the planning values, and the
+        # paths at the draws), compiled side by side: XLA compiles each on one core.
         self.value_and_grad = jax.jit(jax.value_and_grad(run, has_aux=True))
-        self._compiled = None
-        self._thread = None
+        self.draws_value_and_grad = jax.jit(jax.value_and_grad(at_draws, has_aux=True))
+        self._compiled = {}
+        self._threads = []
 
         def screen(a, F_rest, mu):
             v = grid.volts(a)
             S, xs0 = em.run_information(veh, em.theta0, v)
-            p, vmax = penalty(v, xs0)
+            p0, v0 = own_penalty(xs0)
+            p1, v1 = draws_penalty(v)
             c = criterion_value(F_rest + S, ps.criterion)
-            return c + mu * p, c, vmax, S
+            return c + mu * (p0 + p1), c, jnp.maximum(v0, v1), S
 
         self.screen = jax.jit(screen)
         self.states = jax.jit(lambda a: jax.vmap(lambda th: em.paths(veh, th, grid.volts(a)))(
             jnp.concatenate([em.theta0[None], draws])))
 
-
     def compile_in_background(self, a, F_rest, mu) -> None:
-        """Start compiling the gradient program in a thread (XLA releases the GIL), so that
-        the screening of random starts runs meanwhile."""
+        """Start compiling the gradient programs in threads (XLA releases the GIL), so that
+        they compile side by side while the random starts are screened."""
         import threading
 
-        def work():
-            self._compiled = self.value_and_grad.lower(a, F_rest, jnp.asarray(mu)).compile()
+        mu = jnp.asarray(mu)
+        jobs = {"run": lambda: self.value_and_grad.lower(a, F_rest, mu).compile(),
+                "draws": lambda: self.draws_value_and_grad.lower(a, mu).compile()}
 
-        self._thread = threading.Thread(target=work, daemon=True)
-        self._thread.start()
+        def work(key, job):
+            self._compiled[key] = job()
+
+        self._threads = [threading.Thread(target=work, args=kv, daemon=True)
+                         for kv in jobs.items()]
+        for t in self._threads:
+            t.start()
 
     def gradient(self, a, F_rest, mu):
-        """(value, (criterion, penalty, largest violation, S)), gradient in a."""
-        if self._thread is not None:
-            self._thread.join()
-            self._thread = None
-        if self._compiled is not None:
-            return self._compiled(a, F_rest, jnp.asarray(mu))
-        return self.value_and_grad(a, F_rest, jnp.asarray(mu))
+        """(value, (criterion, penalty, largest violation, S)), gradient in a: the criterion
+        with the other runs' information F_rest held, plus mu x the constraint penalty."""
+        for t in self._threads:
+            t.join()
+        self._threads = []
+        mu = jnp.asarray(mu)
+        f_run = self._compiled.get("run", self.value_and_grad)
+        f_draws = self._compiled.get("draws", self.draws_value_and_grad)
+        (val, (c, p, vmax, S)), g = f_run(a, F_rest, mu)
+        (val1, (p1, vmax1)), g1 = f_draws(a, mu)
+        return (val + val1, (c, p + p1, jnp.maximum(vmax, vmax1), S)), g + g1
 
 
 class _Adam:

@@ -10,8 +10,21 @@ from auvjax import state as st
 __all__ = ["plot_inputs", "plot_paths", "plot_errors"]
 
 
+def _finish(fig, path):
+    """Save to ``path`` and close (the command), or return the open figure (path None: a
+    notebook shows it)."""
+    if path is None:
+        return fig
+    import matplotlib.pyplot as plt
+
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return fig
+
+
 def plot_inputs(path, result, thruster_names):
-    """One panel per run: each thruster's voltage over the run (knots marked)."""
+    """One panel per run: each thruster's voltage over the run (knots marked); saved to
+    ``path`` or, with None, returned open."""
     import matplotlib.pyplot as plt
 
     R = result.volts.shape[0]
@@ -25,9 +38,7 @@ def plot_inputs(path, result, thruster_names):
     axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle("planned thruster voltages (linear between knots)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return fig
+    return _finish(fig, path)
 
 
 def plot_paths(path, result, tank):
@@ -59,9 +70,7 @@ def plot_paths(path, result, tank):
     top.legend(loc="upper right", fontsize=8)
     top.set_title("predicted paths (planning values); dotted: the margin")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return fig
+    return _finish(fig, path)
 
 
 def plot_errors(path, names, plan_rse, std_rse, threshold):
@@ -86,6 +95,4 @@ def plot_errors(path, names, plan_rse, std_rse, threshold):
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return fig
+    return _finish(fig, path)
