@@ -668,7 +668,8 @@ Random starts are screened first, then every run's knots descend the criterion's
         code("""
 grid = ex.InputGrid(duration, 2.5, 12.0, vehicle.n_thrusters)
 model = ex.ExperimentModel(vehicle, free, suite, grid)
-settings = ex.PlanSettings(runs=runs, iterations=4 if QUICK else 40, starts=2 if QUICK else 8)
+# quick mode (CI): the best random starts only; the gradient descent is tested in tests/
+settings = ex.PlanSettings(runs=runs, iterations=0 if QUICK else 40, starts=2 if QUICK else 8)
 log_lines = []
 plan = ex.optimize_inputs(model, tank, settings, progress=log_lines.append)
 print("\\n".join(log_lines[: runs] + log_lines[-3:]))

@@ -82,7 +82,7 @@ def test_knots_and_interpolation(model):
                                    atol=1e-12)
 
 
-SMALL_TANK = dict(text="6x3x2", margin=0.3)
+SMALL_TANK = dict(text="2x1.2x1.2", margin=0.3)
 SETTINGS = dict(runs=2, iterations=12, starts=3, constraint_draws=1, seed=2)
 
 
@@ -158,8 +158,9 @@ def test_settings_and_grid_are_checked():
 
 @pytest.mark.slow
 def test_optimizer_improves_the_criterion_and_stays_in_a_small_tank(model, objective):
-    """A 6 m x 3 m x 2 m tank: random designs leave it; the plan improves on its best random
-    starts and keeps every run inside, at the planning values and at the draws 30% away."""
+    """A 2 m x 1.2 m x 1.2 m tank: random designs leave it; the plan improves on its best
+    random starts and keeps every run inside, at the planning values and at the draws 30%
+    away; every accepted step lowers the objective."""
     tank = objective.tank
     ps = objective.ps
     lines = []

@@ -494,22 +494,33 @@ class DesignObjective:
 
 
 class _Adam:
-    """Adam on one run's knots (state kept between the visits of block-coordinate descent)."""
+    """Adam on one run's knots (state kept between the visits of block-coordinate descent),
+    with a step that must lower the objective: a trial step that does not is refused and the
+    run's step size halves (it grows by 1.2 after a step that does, up to the initial one)."""
 
     def __init__(self, a, lr):
-        self.a, self.lr = a, lr
+        self.a, self.lr, self.lr_max = a, lr, lr
         self.m = jnp.zeros_like(a)
         self.v = jnp.zeros_like(a)
         self.i = 0
 
-    def step(self, g):
+    def trial(self, g):
+        """(the trial knots, the moments they would leave)."""
         b1, b2 = 0.9, 0.999
-        self.i += 1
-        self.m = b1 * self.m + (1 - b1) * g
-        self.v = b2 * self.v + (1 - b2) * g * g
-        mh = self.m / (1 - b1 ** self.i)
-        vh = self.v / (1 - b2 ** self.i)
-        self.a = self.a - self.lr * mh / (jnp.sqrt(vh) + 1e-8)
+        i = self.i + 1
+        m = b1 * self.m + (1 - b1) * g
+        v = b2 * self.v + (1 - b2) * g * g
+        mh = m / (1 - b1 ** i)
+        vh = v / (1 - b2 ** i)
+        return self.a - self.lr * mh / (jnp.sqrt(vh) + 1e-8), (m, v, i)
+
+    def accept(self, a, state) -> None:
+        self.a = a
+        self.m, self.v, self.i = state
+        self.lr = min(self.lr * 1.2, self.lr_max)
+
+    def refuse(self) -> None:
+        self.lr *= 0.5
 
 
 def _random_design(rng, shape):
@@ -524,7 +535,8 @@ def optimize_inputs(em: ExperimentModel, tank: Tank, ps: PlanSettings,
     Runs are chosen one after another from ``starts`` random designs each (the one that adds
     most to the runs before it, penalty included), then improved by block-coordinate descent:
     ``iterations`` sweeps, each an Adam step on every run's knots with the others' information
-    held. The information carries a weak prior (relative standard error 100% on every free
+    held, taken only where it lowers the objective (criterion + penalty; else the run's step
+    halves). The information carries a weak prior (relative standard error 100% on every free
     value) so that the first run's criterion is finite. ``objective``: the compiled pieces
     of an earlier call with the same model, tank and settings (reused, not compiled again).
     """
@@ -565,10 +577,16 @@ def optimize_inputs(em: ExperimentModel, tank: Tank, ps: PlanSettings,
         for r in range(ps.runs):
             F_rest = prior + sum((S[q] for q in range(ps.runs) if q != r), jnp.zeros((P, P)))
             (val, (c, p, vmax, Sr)), g = obj.gradient(opt[r].a, F_rest, mu)
+            if np.all(np.isfinite(np.asarray(g))):
+                a_new, state = opt[r].trial(g)
+                val1, _, vmax1, S1 = obj.screen(a_new, F_rest, mu)
+                if float(val1) < float(val):
+                    opt[r].accept(a_new, state)
+                    Sr, vmax = S1, vmax1
+                else:
+                    opt[r].refuse()
             S[r] = Sr
             worst_v = max(worst_v, float(vmax))
-            if np.all(np.isfinite(np.asarray(g))):
-                opt[r].step(g)
         c = float(criterion_value(prior + sum(S), ps.criterion))
         history.append((c, worst_v, mu))
         rse = relative_std_errors(prior + sum(S))
