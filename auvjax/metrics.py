@@ -39,8 +39,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from auvjax import postprocess
 from auvjax import state as st
-from auvjax import thruster as thr
 from auvjax.vehicle import Vehicle
 
 __all__ = ["METRICS", "compute", "motor_currents", "safe_norm"]
@@ -74,19 +74,18 @@ def safe_norm(*components):
 
 
 def motor_currents(xs, volts, vehicle: Vehicle):
-    """Armature currents I_k = (V_k - Kb Omega_k) / Ra at every sample, shape (T, n, *batch).
+    """Armature currents I_k = (V_k - Kb Omega_k) / Ra at every sample, shape (T, n, *batch)
+    (the channels ``current<k>`` of :func:`auvjax.postprocess.state_channels`).
 
     Args:
         xs: states (T, 12 + 2n, *batch); volts: (T, n) or (T, n, *batch) [V];
         vehicle: unbatched or batch-last.
     """
 
+    names = [f"current{k}" for k in range(1, vehicle.n_thrusters + 1)]
+
     def at(x, v):  # one sample: x (S, *batch), v (n,) or (n, *batch)
-        cols = [
-            thr.motor_current(v[k], x[st.omega_index(k)], th)
-            for k, th in enumerate(vehicle.thrusters)
-        ]
-        return jnp.stack(jnp.broadcast_arrays(*cols))
+        return jnp.stack(jnp.broadcast_arrays(*postprocess.state_channels(vehicle, x, v, names)))
 
     return jax.vmap(at)(xs, volts)
 

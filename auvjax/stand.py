@@ -23,7 +23,6 @@ thrusters, in the order given):
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from functools import partial
 from typing import NamedTuple
@@ -32,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from auvjax import postprocess
 from auvjax import thruster as thr
 from auvjax.inputs import InputError
 from auvjax.integrate import raise_for_status, rk4_rollout, stage_voltages, time_grid
@@ -240,27 +240,23 @@ def simulate_bench(
     return BenchTrajectory(t, zs, u_out, thrusters)
 
 
+# The log's name of each bench channel -> its name in :mod:`auvjax.postprocess` (in log order).
+_BENCH_OUTPUTS = {"V": "V", "U": "inflow", "Ua": "Ua", "Omega": "Omega", "thrust": "thrust",
+                  "current": "current", "rpm": "rpm", "torque": "torque"}
+
+
 def bench_outputs(vehicle: Vehicle, traj: BenchTrajectory) -> dict[str, np.ndarray]:
     """Log-format channels of a bench run, numpy arrays of shape (T,).
 
     Keys: ``t``; per bench thruster k (the vehicle's 1-based number): ``V<k>``, ``U<k>``,
     ``Ua<k>``, ``Omega<k>``, ``thrust<k>`` [N], ``current<k>`` [A], ``rpm<k>``,
-    ``torque<k>`` (tau_L [N m]).
+    ``torque<k>`` (tau_L [N m]); computed by :func:`auvjax.postprocess.bench_channels`
+    (``U<k>`` is its ``inflow<k>``).
     """
-    m = len(traj.thrusters)
+    names = [(f"{log}{k + 1}", f"{c}{k + 1}") for k in traj.thrusters
+             for log, c in _BENCH_OUTPUTS.items()]
+    values = postprocess.bench_channels(vehicle, traj.thrusters, traj.z.T, traj.inputs.T,
+                                        [c for _, c in names])
     out = {"t": np.asarray(traj.t)}
-    coeffs = bench_coefficients(vehicle, traj.thrusters)
-    for i, (k, c) in enumerate(zip(traj.thrusters, coeffs, strict=True)):
-        j = k + 1
-        Ua, Om = traj.z[:, 2 * i], traj.z[:, 2 * i + 1]
-        V, U = traj.inputs[:, i], traj.inputs[:, m + i]
-        T, Fp = thr.propeller_forces(Ua, Om, c)
-        out[f"V{j}"] = np.asarray(V)
-        out[f"U{j}"] = np.asarray(U)
-        out[f"Ua{j}"] = np.asarray(Ua)
-        out[f"Omega{j}"] = np.asarray(Om)
-        out[f"thrust{j}"] = np.asarray(T)
-        out[f"current{j}"] = np.asarray(thr.motor_current(V, Om, vehicle.thrusters[k]))
-        out[f"rpm{j}"] = np.asarray(Om) * (60.0 / (2.0 * math.pi))
-        out[f"torque{j}"] = np.asarray(c.up_per_omega * Fp)
+    out.update({log: np.asarray(v) for (log, _), v in zip(names, values, strict=True)})
     return out

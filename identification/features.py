@@ -58,7 +58,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax import metrics, postprocess
-from auvjax import state as st
 from auvjax.errors import UserError
 from auvjax.integrate import OK, Trajectory, prepare_scenario, rollout
 from auvjax.scenarios import Scenario
@@ -205,7 +204,7 @@ def parse_feature(spec: str | Callable, t: np.ndarray, channel_names: Sequence[s
     }[stat]
 
     def feature(traj, vehicle):
-        y = postprocess.channels(vehicle, traj.x, traj.volts)[chan]
+        y = postprocess.channels(vehicle, traj.x, traj.volts, [chan])[chan]
         return reduce(y[idx])
 
     return feature
@@ -270,7 +269,7 @@ class FeatureProblem:
                 raise FeatureError(f"link {dep!r}: factor {factor!r} is not finite")
             self.links[d] = (s, float(factor))
         self._plans = []
-        channel_names = None
+        channel_names = sorted(postprocess.channel_names(self.vehicle.n_thrusters))
         for run in self.runs:
             sc = run.scenario
             try:
@@ -285,12 +284,6 @@ class FeatureProblem:
                 if not math.isfinite(float(v)):
                     raise FeatureError(f"run {run.name!r}: override {p} = {v!r} is not finite")
             prep = prepare_scenario(self.vehicle, sc, evaluate="eager")
-            if channel_names is None:
-                n = self.vehicle.n_thrusters
-                shapes = jax.eval_shape(postprocess.channels, self.vehicle,
-                                        jax.ShapeDtypeStruct((2, st.size(n)), jnp.float64),
-                                        jax.ShapeDtypeStruct((2, n), jnp.float64))
-                channel_names = sorted(shapes)
             self._plans.append(dict(
                 run=run, k=prep.k, dt=float(prep.dt), t=prep.t_out,
                 x0=prep.x0, v_full=prep.v_full, v_half=prep.v_half,
