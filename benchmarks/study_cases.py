@@ -293,7 +293,8 @@ def make_log(q, run, pose, suite, rng, gaps=1):
 
 def write_case(case: Case, folder: Path) -> dict:
     """Write the case's logs, truth.toml, vehicle.toml and case.json into folder (once)."""
-    from auvjax.io import atomic_write_text, write_log
+    from auvjax.io import atomic_write_text
+    from auvjax.logfile import write_log
     from auvjax.vehicle import save_vehicle, set_values
 
     folder = Path(folder)

@@ -331,7 +331,7 @@ what the logs cannot pin down, and a held-out log validates the fitted model."""
 import tempfile
 from pathlib import Path
 
-from auvjax.io import write_log
+from auvjax.logfile import write_log
 from identification import (Settings, fit, fit_quality, noise_from_data, read_log, synthetic,
                             truth_comparison)
 """ + MPL + """

@@ -18,7 +18,7 @@ import pytest
 
 from auvjax import load_vehicle, simulate
 from auvjax.cli import main
-from auvjax.io import write_log
+from auvjax.logfile import write_log
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import get_value
 from identification import Settings, fit, read_log, synthetic, truth_comparison

@@ -39,7 +39,7 @@ def _runs():
 
 
 def _write(folder, suite):
-    from auvjax.io import write_log
+    from auvjax.logfile import write_log
     from auvjax.vehicle import expand_paths, get_value, load_vehicle, set_values
 
     truth = set_values(load_vehicle("auviking"), TRUTH)

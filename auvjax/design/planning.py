@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from auvjax.errors import UserError
-from auvjax.io import write_log
+from auvjax.logfile import write_log
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle
 from identification.logs import read_log
