@@ -1,6 +1,7 @@
-"""Sweeps in one process: rows equal single simulations, metrics equal their definitions,
-failed variants, resume after an interruption, user metrics, tables, plots, and every bad input
-rejected in one line before any compute.
+"""Sweeps in one process (auvjax.design.sweep and its file, sweep_file): rows equal single
+simulations, failed variants, resume after an interruption, user metrics, tables, plots, and
+every bad input rejected in one line before any compute (the metrics' definitions:
+tests/test_metrics.py; the grid and globs: tests/test_variants.py).
 
 Compiles dominate: every sweep here uses the same two varied columns, a block of 8 and 2 s
 runs, so they share one compiled chunk program (the scenario's voltages are arguments).
@@ -8,14 +9,12 @@ runs, so they share one compiled chunk program (the scenario's voltages are argu
 
 import math
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from auvjax import BUILTIN_SCENARIOS, SimulationError, outputs, set_values, simulate
 from auvjax import metrics as mt
-from auvjax import state as st
 from auvjax.cli import main
 from auvjax.design import sweep as sw
 from auvjax.scenarios import Scenario
@@ -92,37 +91,6 @@ def surge4(auviking, grid4, tmp_path_factory):
 
 
 # --------------------------------------------------------------------------------------------
-# Variants
-
-
-def test_grid_is_the_cartesian_product_both_ends_included(auviking, grid4):
-    assert grid4.columns == (H, CP)
-    assert grid4.targets == (
-        ("thrusters.port.position[2]", "thrusters.starboard.position[2]"),
-        (CP,),
-    )
-    np.testing.assert_array_equal(
-        grid4.values, [[-0.04, -0.0508], [-0.04, 0.0], [0.03, -0.0508], [0.03, 0.0]]
-    )
-    v = sw.parse_vary(auviking, ["body.mass=30:34:5"]).values[:, 0]
-    np.testing.assert_allclose(v, [30, 31, 32, 33, 34])
-    one = sw.parse_vary(auviking, ["body.mass=32:32:1"])
-    assert len(one) == 1 and one.values[0, 0] == 32.0
-
-
-def test_glob_sets_every_match_and_a_direction_is_renormalised(auviking):
-    var = sw.parse_vary(
-        auviking, ["thrusters.*.radius=0.03:0.04:2", "thrusters.port.direction[2]=0.5:0.5:1"]
-    )
-    assert var.targets[0] == tuple(f"thrusters.{n}.radius" for n in auviking.thruster_names)
-    veh = sw.variant_vehicle(auviking, var, 1)
-    assert all(float(t.radius) == 0.04 for t in veh.thrusters)
-    d = np.asarray(veh.thrusters[0].direction)
-    np.testing.assert_allclose(d, np.array([1.0, 0.0, 0.5]) / math.sqrt(1.25), rtol=1e-15)
-    np.testing.assert_array_equal(np.asarray(veh.thrusters[1].direction), [1.0, 0.0, 0.0])
-
-
-# --------------------------------------------------------------------------------------------
 # Rows against single simulations
 
 
@@ -187,69 +155,6 @@ def test_non_finite_variant_is_failed_with_its_time(auviking, tmp_path):
     # The failed row reads back on resume (status and reason map back to the code).
     again = sw.sweep(auviking, FAST, var, out=out, block=BLOCK, resume=True)
     assert again.computed == 0 and list(again.code) == [0, 1]
-
-
-# --------------------------------------------------------------------------------------------
-# Metric definitions on trajectories with known answers
-
-
-def _synthetic(t, pos, psi, vel, omega, volts, n=3):
-    T = t.size
-    x = np.zeros((T, st.size(n)))
-    x[:, st.VEL] = vel
-    x[:, st.POS] = pos
-    x[:, st.ANGLES.start + 2] = psi
-    x[:, st.omega_index(0) :: 2] = omega[:, None]
-    return jnp.asarray(t), jnp.asarray(x), jnp.asarray(volts)
-
-
-def test_metric_definitions_on_known_trajectories(auviking):
-    # A circle of radius R at constant speed U: turn radius R (chords: (w dt)^2/24 short).
-    R, U = 2.0, 0.5
-    w = U / R
-    t = np.linspace(0.0, 10.0, 1001)
-    pos = np.stack([R * np.sin(w * t), R * (1 - np.cos(w * t)), 0 * t], axis=1)
-    vel = np.stack([U * np.cos(w * t), U * np.sin(w * t), 0 * t], axis=1)
-    volts = np.zeros((t.size, 3))
-    compute = jax.jit(mt.compute)  # one compile instead of one per operation
-    m = compute(*_synthetic(t, pos, w * t, vel, 0 * t, volts), auviking)
-    assert float(m["turn_radius"]) == pytest.approx(R, rel=(w * 0.01) ** 2 / 20)
-    assert float(m["distance"]) == pytest.approx(U * 10.0, rel=1e-5)
-    assert float(m["yaw_change"]) == pytest.approx(w * 10.0, rel=1e-12)
-    # A straight line at a speed ramping at 0.1 m/s^2 to 1 m/s: 90 % reached at t = 9 s,
-    # between samples, exactly by the linear interpolation.
-    t = np.linspace(0.0, 10.0, 41)
-    u = np.minimum(0.1 * t, 1.0)
-    vel = np.stack([u, 0 * t, 0 * t], axis=1)
-    pos = np.stack([0.05 * t**2, 0 * t, -0.01 * t], axis=1)  # rising 1 cm/s
-    # Constant 12 V on thruster 1 with Omega = 100 rad/s: I = (V - Kb Omega)/Ra, energy V I T.
-    volts = np.zeros((t.size, 3))
-    volts[:, 0] = 12.0
-    m = compute(*_synthetic(t, pos, 0 * t, vel, 100.0 + 0 * t, volts), auviking)
-    assert float(m["time_to_90"]) == pytest.approx(9.0, abs=1e-12)
-    assert float(m["top_speed"]) == pytest.approx(1.0, abs=1e-15)
-    assert math.isinf(float(m["turn_radius"]))
-    assert float(m["rise"]) == pytest.approx(0.1) and float(m["depth_change"]) == pytest.approx(
-        -0.1
-    )
-    th = auviking.thrusters[0]
-    Kb, Ra = float(th.K1 / th.K2), float(th.K1 / th.K2 * th.Kh / th.K2)
-    I1, I2 = (12.0 - Kb * 100.0) / Ra, (0.0 - Kb * 100.0) / Ra  # thruster 2, 3: 0 V, spun
-    assert float(m["energy"]) == pytest.approx(12.0 * I1 * 10.0, rel=1e-12)
-    assert float(m["peak_current"]) == pytest.approx(max(abs(I1), abs(I2)), rel=1e-12)
-
-
-@pytest.mark.slow
-def test_metrics_at_rest_are_finite_with_finite_gradients(auviking):
-    import jax
-
-    t = jnp.linspace(0.0, 1.0, 11)
-    f = lambda s: sum(
-        mt.compute(t, s * jnp.zeros((11, 18)), jnp.zeros((11, 3)), auviking)[k]
-        for k in ("distance", "top_speed", "time_to_90", "energy", "rise")
-    )
-    assert float(f(1.0)) == 0.0
-    assert np.isfinite(float(jax.grad(f)(1.0)))
 
 
 # --------------------------------------------------------------------------------------------

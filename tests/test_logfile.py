@@ -1,0 +1,136 @@
+"""The log CSV (auvjax.logfile) and its reader (identification.logs): metadata, multirate
+channels, bench mode, errors that name file, line and column."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from auvjax import postprocess
+from auvjax.logfile import log_columns, write_log
+from identification.logs import LogError, read_log
+
+# --------------------------------------------------------------------------------------------
+# Log reader
+
+
+def _write(tmp_path, text, name="log.csv"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+GOOD = """# vehicle: AUViking
+# mode: free
+t,V1,V2,V3,z,psi,Omega1
+0,0,0,0,0.0,0.0,0
+0.01,1,0,0,,0.001,
+0.02,2,0,0,0.002,,3.5
+"""
+
+
+def test_reads_metadata_blanks_and_channels(tmp_path, auviking):
+    log = read_log(_write(tmp_path, GOOD), auviking)
+    assert log.mode == "free" and log.metadata["vehicle"] == "AUViking"
+    assert log.thrusters == (0, 1, 2)
+    np.testing.assert_array_equal(log.t, [0.0, 0.01, 0.02])
+    assert set(log.channels) == {"z", "psi", "Omega1"}
+    assert np.isnan(log.channels["z"][1]) and log.channels["z"][2] == 0.002
+    t, y = log.samples("Omega1")
+    np.testing.assert_array_equal(t, [0.0, 0.02])
+    np.testing.assert_array_equal(y, [0.0, 3.5])
+    np.testing.assert_array_equal(log.lines, [4, 5, 6])
+
+
+def test_multirate_voltage_is_linear_between_its_own_samples(tmp_path, auviking):
+    text = "# mode: free\nt,V1,V2,V3,z\n0,0,0,0,0\n1,,4,0,0\n2,10,8,0,0\n"
+    log = read_log(_write(tmp_path, text), auviking)
+    prof = log.voltage_profile(3)
+    v = np.asarray(prof.at(jnp.asarray([0.5, 1.0, 1.5])))
+    np.testing.assert_allclose(v[:, 0], [2.5, 5.0, 7.5])  # V1 from (0, 0) to (2, 10)
+    np.testing.assert_allclose(v[:, 1], [2.0, 4.0, 6.0])
+
+
+@pytest.mark.slow
+def test_simulate_log_reads_back(tmp_path, auviking, seed_runs):
+    """A log written the way ``auvjax simulate --out`` writes it is a valid free-mode log."""
+    _, traj, out = seed_runs["turn"]
+    path = tmp_path / "turn.csv"
+    write_log(path, out, {"vehicle": "AUViking", "mode": "free", "generator": "auvjax simulate"},
+              log_columns(3))
+    log = read_log(path, auviking)
+    for c in ("x", "psi", "u", "r", "Omega1", "Ua3", "thrust1", "current2"):
+        np.testing.assert_allclose(log.channels[c], out[c], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(log.t, out["t"], rtol=0, atol=1e-12)
+
+
+def test_bench_mode_thrusters_inflow_and_ignored_columns(tmp_path, auviking):
+    text = ("# mode: bench\nt,V2,U2,Omega2,thrust2,x,comment\n0,0,0,0,0,5,a\n"
+            "0.01,1,0.2,1,0.1,5,b\n")
+    log = read_log(_write(tmp_path, text), auviking)
+    assert log.mode == "bench" and log.thrusters == (1,)
+    assert set(log.channels) == {"Omega2", "thrust2"}
+    assert "x" in log.other and log.other["comment"] == ["a", "b"]
+    inp = log.bench_inputs()
+    np.testing.assert_allclose(np.asarray(inp.inflow[:, 0]), [0.0, 0.2])
+    # No U column: zero inflow.
+    text2 = "# mode: bench\nt,V1,thrust1\n0,0,0\n0.01,1,0.1\n"
+    inp2 = read_log(_write(tmp_path, text2, "b2.csv"), auviking).bench_inputs()
+    np.testing.assert_array_equal(np.asarray(inp2.inflow), 0.0)
+
+
+BAD = {
+    "t not strictly increasing": (
+        "# mode: free\nt,V1,V2,V3,z\n0,0,0,0,0\n0.02,0,0,0,0\n0.01,0,0,0,0\n", 5, "t"),
+    "missing V column": ("# mode: free\nt,V1,V3,z\n0,0,0,0\n0.1,0,0,0\n", 2, "V2"),
+    "unparsable cell": ("# mode: free\nt,V1,V2,V3,z\n0,0,0,0,0\n0.1,0,0,0,abc\n", 4, "z"),
+    "ragged row": ("# mode: free\nt,V1,V2,V3,z\n0,0,0,0,0\n0.1,0,0,0\n", 4, None),
+    "unknown mode": ("# mode: towing\nt,V1,V2,V3,z\n0,0,0,0,0\n", 1, None),
+    "no measured channel": ("# mode: free\nt,V1,V2,V3,rpm1\n0,0,0,0,0\n0.1,0,0,0,1\n", 2, None),
+    "measured channel never sampled": (
+        "# mode: free\nt,V1,V2,V3,z\n0,0,0,0,\n0.1,0,0,0,\n", 2, None
+    ),
+    "non-finite cell": ("t,V1,V2,V3,z\n0,0,0,0,inf\n", 2, "z"),
+    "missing time": ("t,V1,V2,V3,z\n0,0,0,0,1\n,0,0,0,1\n", 3, "t"),
+    "thruster out of range": ("t,V1,V2,V3,V4,z\n0,0,0,0,0,1\n", 1, "V4"),
+    "bench channel off the bench": ("# mode: bench\nt,V1,thrust2\n0,0,0\n", 2, "thrust2"),
+    "bench without thrusters": ("# mode: bench\nt,thrust1\n0,0\n", 2, None),
+    "duplicate column": ("t,V1,V2,V3,z,z\n0,0,0,0,1,1\n", 1, "z"),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(BAD))
+def test_bad_logs_name_file_line_and_column(tmp_path, auviking, kind):
+    text, line, column = BAD[kind]
+    path = _write(tmp_path, text, "bad.csv")
+    with pytest.raises(LogError) as info:
+        read_log(path, auviking)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}:{line}:"), msg
+    assert info.value.line == line
+    if column is not None:
+        assert f"column {column!r}" in msg and info.value.column == column
+    assert "\n" not in msg
+
+
+def test_unreadable_log_is_a_user_error(tmp_path, auviking):
+    with pytest.raises(LogError, match="cannot read"):
+        read_log(tmp_path / "nope.csv", auviking)
+
+
+def test_one_log_format_module_and_its_old_names():
+    """The log format lives in auvjax.logfile; identification.logs, identification and
+    auvjax.io give the same objects under the names they always had."""
+    import identification
+    from auvjax import io, logfile
+    from identification import logs
+
+    assert logs.read_log is logfile.read_log is identification.read_log
+    assert logs.Log is logfile.Log and logs.LogError is logfile.LogError
+    assert logs.BODY_CHANNELS is logfile.BODY_CHANNELS
+    assert io.write_log is logfile.write_log and io.format_log is logfile.format_log
+    assert logfile.LOG_COLUMNS == log_columns(3)
+    assert logfile.bench_log_columns((0, 2)) == [
+        "t", "V1", "V3", "U1", "U3", "Omega1", "Omega3", "Ua1", "Ua3", "thrust1", "thrust3",
+        "current1", "current3"]
+    # every channel a log may hold is one the channel function computes
+    assert set(logfile.measured_channels("free", range(3))) <= set(postprocess.channel_names(3))
