@@ -3,7 +3,8 @@
 ``import auvjax`` (and ``identification``) leaves ``os.environ`` as it was; the CLI's entry point
 and ``auvjax.configure_xla()`` add the loop-folding option to ``XLA_FLAGS``; the opt-out
 ``AUVJAX_FOLD_LOOPS=0`` holds for both, the fit command included. Each case runs in a fresh
-interpreter (the option only acts before JAX's backend starts).
+interpreter (the option only acts before JAX's backend starts). Also the layers' import graph
+(``docs/architecture.md``), no private name across modules, and no function over 80 lines.
 """
 
 from __future__ import annotations
@@ -123,3 +124,25 @@ def test_layers_are_acyclic_and_no_private_name_crosses_a_module():
                     and not node.attr.startswith("__") and aliases[node.value.id] != name):
                 bad.append(f"{name}: uses the private {aliases[node.value.id]}.{node.attr}")
     assert not bad, "\n".join(sorted(set(bad)))
+
+
+MAX_FUNCTION_LINES = 80
+
+
+def test_no_function_is_longer_than_80_lines():
+    """Every function and method in auvjax/, identification/ and benchmarks/ is at most 80
+    lines, its def line to its last line (decorators aside, docstring included)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    long = []
+    for package in ("auvjax", "identification", "benchmarks"):
+        for path in sorted((root / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    n = node.end_lineno - node.lineno + 1
+                    if n > MAX_FUNCTION_LINES:
+                        long.append(f"{path.relative_to(root)}:{node.lineno} {node.name} "
+                                    f"({n} lines)")
+    assert not long, f"functions over {MAX_FUNCTION_LINES} lines:\n" + "\n".join(long)
