@@ -111,3 +111,24 @@ def bench_fit(bench_log, auviking):
     log = read_log(bench_log, auviking)
     return fit(auviking, [log], BENCH_FREE,
                settings=Settings(dt=DT_BENCH, piece=2.0), progress=None)
+
+
+@pytest.fixture
+def saved_figures(monkeypatch):
+    """Every figure saved through :func:`auvjax.plotting.save_figure` during the test, as
+    [(matplotlib Figure, path)] in order; each is still written to its file."""
+    from pathlib import Path
+
+    import auvjax.plotting
+    from auvjax.studies import reproduction_plots
+
+    saved = []
+    original = auvjax.plotting.save_figure
+
+    def record(fig, path, *args, **kw):
+        saved.append((fig, Path(path)))
+        original(fig, path, *args, **kw)
+
+    monkeypatch.setattr(auvjax.plotting, "save_figure", record)
+    monkeypatch.setattr(reproduction_plots, "save_figure", record)
+    return saved

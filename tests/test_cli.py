@@ -1,6 +1,7 @@
 """``auvjax simulate``: files written, log format, overrides, scenario files, one-line errors."""
 
 import os
+import re
 import subprocess
 import sys
 
@@ -26,14 +27,50 @@ def read_log(path):
     return meta, header, data
 
 
+def _check_run_figure(saved_figures, png, header, data):
+    """The --plot figure: the 4 x 4 panels of plotting.plot_run, their curves the log's
+    columns (12 significant digits in the file), labelled with units."""
+    ((fig, path),) = saved_figures
+    assert path == png and len(fig.axes) == 16
+    col = {h: data[:, i] for i, h in enumerate(header)}
+    ax = {a.get_title(): a for a in fig.axes}
+    names = ["port", "starboard", "vertical"]
+    panels = {  # title: (y label, the channels of its lines in order, their legend labels)
+        "control signal": ("voltage [V]", ["V1", "V2", "V3"], names),
+        "thrust": ("thrust [N]", ["thrust1", "thrust2", "thrust3"], names),
+        "motor current": ("current [A]", ["current1", "current2", "current3"], names),
+        "duct flow speed": ("duct flow Ua [m/s]", ["Ua1", "Ua2", "Ua3"], names),
+        "position (NED)": ("position [m]", ["x", "y", "z"], ["x north", "y east", "z down"]),
+        "velocity (body)": ("body velocity [m/s]", ["u", "v", "w"], ["u", "v", "w"]),
+    }
+    for title, (ylabel, channels, labels) in panels.items():
+        a = ax[title]
+        assert a.get_ylabel() == ylabel and a.get_xlabel() == "t [s]"
+        lines = a.get_lines()
+        assert [ln.get_label() for ln in lines] == labels
+        for ln, c in zip(lines, channels, strict=True):
+            np.testing.assert_allclose(ln.get_xdata(), col["t"], rtol=1e-11, atol=1e-12)
+            np.testing.assert_allclose(ln.get_ydata(), col[c], rtol=1e-11, atol=1e-12)
+    rpm = ax["propeller rate"]
+    for k, ln in enumerate(rpm.get_lines(), start=1):
+        np.testing.assert_allclose(ln.get_ydata(), col[f"Omega{k}"] * 60 / (2 * np.pi),
+                                   rtol=1e-11, atol=1e-12)
+    assert col["Omega1"][-1] > 50  # the rpm curves are not all zero
+    top = ax["path, top view"]
+    assert (top.get_xlabel(), top.get_ylabel()) == ("y east [m]", "x north [m]")
+    np.testing.assert_allclose(top.get_lines()[0].get_xdata(), col["y"], rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(top.get_lines()[0].get_ydata(), col["x"], rtol=1e-11, atol=1e-12)
+
+
 @pytest.mark.slow
-def test_simulate_writes_log_and_plot(tmp_path, capsys):
+def test_simulate_writes_log_and_plot(tmp_path, capsys, saved_figures):
     out, png = tmp_path / "s.csv", tmp_path / "s.png"
     rc = main(["simulate", "--scenario", "surge", "--duration", "2", "--out", str(out),
                "--plot", str(png)])
     assert rc == 0
-    assert png.stat().st_size > 20_000 and png.read_bytes()[:4] == b"\x89PNG"
+    assert png.read_bytes()[:4] == b"\x89PNG"
     meta, header, data = read_log(out)
+    _check_run_figure(saved_figures, png, header, data)
     assert meta["vehicle"] == "AUViking" and meta["mode"] == "free"
     assert header == log_columns(3) == FORMATS_MD_FREE_COLUMNS
     assert data.shape == (201, len(header))
@@ -43,7 +80,15 @@ def test_simulate_writes_log_and_plot(tmp_path, capsys):
     np.testing.assert_allclose(col["V1"], 12 * t / 5, atol=1e-9)
     assert col["x"][-1] > 0 and col["thrust1"][-1] > 1 and np.all(col["V3"] == 0)
     printed = capsys.readouterr().out
-    assert "top speed" in printed and f"wrote {out}" in printed
+    assert f"wrote {out}" in printed
+    # The printed summary is the run's: top and final speed, distance, to the digits shown.
+    speed = np.sqrt(col["u"] ** 2 + col["v"] ** 2 + col["w"] ** 2)
+    m = re.search(r"top speed (\S+) m/s, final (\S+) m/s", printed)
+    assert m, printed
+    assert float(m[1]) == pytest.approx(speed.max(), abs=5e-4)
+    assert float(m[2]) == pytest.approx(speed[-1], abs=5e-4)
+    m = re.search(r"dx ([-+]\S+)", printed)
+    assert float(m[1]) == pytest.approx(col["x"][-1] - col["x"][0], abs=5e-4)
 
 
 @pytest.mark.slow

@@ -5,10 +5,12 @@ make-logs CLI (the objective's Jacobians: tests/test_objective.py).
 
 The logs are short (a few seconds) and the fit's RK4 step is the truth runs' own (5 ms free,
 1 ms bench), so a noise-free fit has an exact zero-residual optimum. Compiled problems are
-shared through fixtures (``reuse=``; the bench ones in conftest.py) because compiling dominates the time.
+shared through fixtures (``reuse=``; the bench ones in conftest.py) because compiling
+dominates the time.
 """
 
 import json
+import re
 
 import jax.numpy as jnp
 import numpy as np
@@ -25,6 +27,14 @@ from identification import Settings, fit, read_log, synthetic, truth_comparison
 DT_FREE = 5e-3
 FREE = ("drag.cd[0],drag.cd[2],drag.rotational[2],thrusters.port.dbeta,"
         "thrusters.starboard.dbeta,thrusters.vertical.dbeta,drag.rotational[0]")
+# What MIXED excites enough to pin down from 4 s of noisy logs (relative standard error under
+# the fit's 2%): surge drag, yaw damping (the switch of differential thrust), each thruster's
+# duct loss (each at its own voltages). Heave drag (drag.cd[2]) is excited more weakly (the
+# vertical thruster's slow descent: about 4% relative error), roll damping (drag.rotational[0])
+# barely; both are free too.
+IDENTIFIABLE = ("drag.cd[0]", "drag.rotational[2]", "thrusters.port.dbeta",
+                "thrusters.starboard.dbeta", "thrusters.vertical.dbeta")
+WEAK = ("drag.cd[2]", "drag.rotational[0]")
 # A short manoeuvre with all three thrusters and a switch of differential thrust.
 MIXED = Scenario("mixed", 4.0, {
     1: ((0.0, 0.0), (0.5, 10.0), (2.0, 10.0), (2.3, 4.0)),
@@ -67,13 +77,18 @@ def test_noisy_free_fit_within_three_standard_errors(noisy_free, truth):
     res, _ = noisy_free
     assert res.converged, res.message
     cmp = truth_comparison(res, truth)
-    for e in res.estimates:
-        if e.identifiable:
-            assert abs(cmp[e.name]["error_in_std_errors"]) < 3.0, (e, cmp[e.name])
-            assert abs(cmp[e.name]["relative_error"]) < 0.05, (e, cmp[e.name])
-    ident = {e.name for e in res.estimates if e.identifiable}
-    assert {"drag.cd[0]", "drag.rotational[2]", "thrusters.port.dbeta",
-            "thrusters.starboard.dbeta", "thrusters.vertical.dbeta"} <= ident
+    # Every coefficient the design pins down (IDENTIFIABLE) is marked identifiable and within
+    # 3 standard errors and 5% of the truth; the weakly excited heave drag is flagged, and still
+    # within 3 of its (larger) standard errors.
+    assert set(IDENTIFIABLE) | set(WEAK) == set(res.space.names)
+    for name in IDENTIFIABLE:
+        e = res.estimate(name)
+        assert e.identifiable, (e, e.reasons)
+        assert abs(cmp[name]["error_in_std_errors"]) < 3.0, (e, cmp[name])
+        assert abs(cmp[name]["relative_error"]) < 0.05, (e, cmp[name])
+    heave = res.estimate("drag.cd[2]")
+    assert not heave.identifiable and heave.relative_std_error > res.rse_threshold
+    assert abs(cmp["drag.cd[2]"]["error_in_std_errors"]) < 3.0, cmp["drag.cd[2]"]
     # Roll is barely excited by this manoeuvre: flagged, and named in a warning.
     roll = res.estimate("drag.rotational[0]")
     assert not roll.identifiable and roll.relative_std_error > res.rse_threshold
@@ -205,7 +220,15 @@ def test_fit_cli_writes_report_vehicle_and_figures(tmp_path, bench_log, monkeypa
     assert fig.exists() and (tmp_path / "fit-bench-port.png").exists()
     fitted = load_vehicle(out)
     assert float(fitted.thrusters[0].gamma) == pytest.approx(p["value"])
-    assert "fitted" in out.read_text()
+    # Its header gives the fit's optimiser and iterations, each fitted key its value and error.
+    text = out.read_text()
+    assert re.search(rf"fitted by auvjax fit \(\w+, {data['iterations']} iterations, converged\)",
+                     text), text[:300]
+    noted = [(float(v), float(e)) for v, e in re.findall(r"fitted (\S+) \+- (\S+)", text)]
+    for name in BENCH_FREE.split(","):
+        q = data["parameters"][name]
+        assert any(v == pytest.approx(q["value"], rel=1e-5)
+                   and e == pytest.approx(q["std_error"], rel=0.06) for v, e in noted), name
     # The fitted vehicle runs in the simulator.
     from auvjax import VoltageProfile
 

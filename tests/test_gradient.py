@@ -131,7 +131,7 @@ def test_optimiser_beats_the_grid_with_fewer_simulations(vehicle, height_problem
 
 
 @pytest.mark.slow
-def test_optimize_cli_writes_vehicle_and_plot(height_problem, tmp_path, capsys):
+def test_optimize_cli_writes_vehicle_and_plot(height_problem, tmp_path, capsys, saved_figures):
     _, _, res, grid = height_problem
     scenario = tmp_path / "fast.toml"
     scenario.write_text(FAST_TOML)
@@ -165,6 +165,22 @@ def test_optimize_cli_writes_vehicle_and_plot(height_problem, tmp_path, capsys):
     assert float(best.thrusters[0].position[2]) == pytest.approx(res.values[0], rel=1e-9)
     assert "optimised: thrusters.port.position[2]" in toml.read_text()
     assert png.read_bytes()[:4] == b"\x89PNG"
+    # The figure: J per evaluation, and the search over the grid's J with the optimum marked;
+    # the same design and grid as the library's run (height_problem) give the same numbers.
+    ((fig, path),) = saved_figures
+    assert path == png and len(fig.axes) == 2
+    evals, search = fig.axes
+    assert (evals.get_xlabel(), evals.get_ylabel()) == ("evaluation", "objective J")
+    (per_eval,) = [ln for ln in evals.get_lines() if ln.get_label() == "optimiser evaluations"]
+    J = per_eval.get_ydata()
+    np.testing.assert_array_equal(per_eval.get_xdata(), np.arange(1, J.size + 1))
+    assert J.min() == pytest.approx(res.objective, rel=1e-9)
+    lines = {ln.get_label(): ln for ln in search.get_lines()}
+    assert search.get_xlabel() == f"{H.split(',')[0]} (+1 tied)"
+    np.testing.assert_allclose(lines["grid"].get_xdata(), grid.values[:, 0], rtol=1e-12)
+    np.testing.assert_allclose(lines["grid"].get_ydata(), grid.objective, rtol=1e-9)
+    np.testing.assert_allclose(lines["optimum"].get_xdata(), res.values, rtol=1e-9)
+    np.testing.assert_allclose(lines["optimum"].get_ydata(), [res.objective], rtol=1e-9)
 
 
 @pytest.mark.parametrize(

@@ -33,15 +33,21 @@ def test_transforms_invert_and_keep_bounds_without_clipping(auviking, tf, bounds
     prm = sp.params[0]
     assert prm.transform == tf
     assert float(prm.value(prm.theta0())) == pytest.approx(1.07)
+    lo, hi = bounds or (0.0, None)
+    a = math.log(math.e - 1.0)  # softplus(a) = 1: the softplus map starts at p0
+    formula = {  # p(theta) as the module docstring writes it, in plain math (p0 = 1.07)
+        "log": lambda th: lo + (1.07 - lo) * math.exp(th),
+        "softplus": lambda th: lo + (1.07 - lo) * math.log1p(math.exp(th + a)),
+        "upper": lambda th: hi - (hi - 1.07) * math.exp(-th),
+        "bounded": lambda th: lo + (hi - lo) / (1.0 + math.exp(-th)),
+        "linear": lambda th: 1.07 + 1.07 * th,
+    }[tf]
     for th in (-30.0, -3.0, -0.5, 0.0, 0.7, 4.0, 30.0):
         p = float(prm.value(jnp.asarray(th)))
         if abs(th) <= 4:
             assert prm.theta_of(p) == pytest.approx(th, abs=1e-9)
-        if bounds:
-            lo, hi = bounds
-            assert (lo is None or p >= lo) and (hi is None or p <= hi)
-        if tf in ("log", "softplus"):
-            assert p >= 0.0
+        # The value is the formula's, far out too (where the map nears its bound).
+        assert p == pytest.approx(formula(th), rel=1e-12, abs=1e-300), th
         # The map never goes flat the way a clip would (only asymptotically at a bound).
         if abs(th) <= 4:
             assert float(jax.grad(prm.value)(jnp.asarray(th))) > 0.0

@@ -3,11 +3,12 @@
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from auvjax import BUILTIN_SCENARIOS, load_vehicle, outputs, set_values, simulate
-from auvjax.studies import reproduction
 from auvjax.cli import main
+from auvjax.studies import reproduction
 
 
 @pytest.fixture(scope="module")
@@ -25,9 +26,15 @@ def test_every_seed_figure_has_a_row(reproduced):
     assert targets == {s.target.name for s in TARGETS}
     for r in rows:
         for cell in (r.reference, r.calibrated):
-            assert cell.text
             if r.figure.seed is not None:
+                # A number: finite, the one its text shows, its error against the seed's.
+                assert math.isfinite(cell.value), r.figure.label
+                assert float(cell.text.split()[0]) == pytest.approx(cell.value, rel=0.05)
+                assert cell.error == pytest.approx((cell.value - r.figure.seed)
+                                                   / abs(r.figure.seed), rel=1e-12)
                 assert cell.ok == (abs(cell.value - r.figure.seed) <= 0.1 * abs(r.figure.seed))
+            else:
+                assert cell.value is None and cell.error is None, r.figure.label
 
 
 @pytest.mark.slow
@@ -69,7 +76,7 @@ def test_drag_evidence_for_the_seed_surge_thrust(reproduced):
 
 
 @pytest.mark.slow
-def test_reproduce_command_writes_table_and_figures(tmp_path, capsys):
+def test_reproduce_command_writes_table_and_figures(tmp_path, capsys, reproduced, saved_figures):
     out = tmp_path / "repro"
     assert main(["reproduce", "--out", str(out), "--dpi", "40", "--quiet"]) == 0
     text = (out / "README.md").read_text()
@@ -79,7 +86,34 @@ def test_reproduce_command_writes_table_and_figures(tmp_path, capsys):
     assert len(pngs) == 7 + 8
     for name in pngs:
         assert f"({name})" in text
-        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The figures written are the ones saved, and they plot the runs' numbers.
+    figs = {path.name: fig for fig, path in saved_figures}
+    assert sorted(figs) == pngs and {path.parent for _, path in saved_figures} == {out}
+    _, runs, _ = reproduced
+    power = figs["fig19_dive_power.png"].axes
+    assert len(power) == 2 and power[1].get_ylabel() == "power [W]"
+    lines = {ln.get_label(): ln for ln in power[1].get_lines()}
+    for which in ("reference", "calibrated"):
+        d = runs[which]["dive"]
+        for label, key in (("electrical", "power_elec3"), ("shaft", "power_shaft3")):
+            ln = lines[f"{which}: {label}"]
+            np.testing.assert_allclose(ln.get_xdata(), d["t"], rtol=1e-12)
+            np.testing.assert_allclose(ln.get_ydata(), d[key], rtol=1e-12)
+    assert lines["seed: 77 W"].get_ydata()[0] == 77.0
+    motor = figs["fig20_dive_motor.png"].axes
+    assert [a.get_ylabel() for a in motor] == ["current [A]", "shaft torque [N m]",
+                                               "propeller [rpm]"]
+    np.testing.assert_allclose(motor[0].get_lines()[1].get_ydata(),
+                               runs["calibrated"]["dive"]["current3"], rtol=1e-12)
+    for which in ("reference", "calibrated"):
+        for case in reproduction.CASES:
+            run = figs[f"run_{which}_{case.name}.png"]
+            assert len(run.axes) == 16
+            thrust = next(a for a in run.axes if a.get_title() == "thrust")
+            assert thrust.get_ylabel() == "thrust [N]"
+            for k, ln in enumerate(thrust.get_lines(), start=1):
+                np.testing.assert_allclose(ln.get_ydata(), runs[which][case.name][f"thrust{k}"],
+                                           rtol=1e-12)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
 
 

@@ -173,9 +173,16 @@ def test_thruster_cli_fit_and_predict(tmp_path, t200, capsys):
     assert status == 0, capsys.readouterr()
     (th,) = load_thrusters(out)
     assert th.asymmetric and th.has_esc
-    assert "fitted" in out.read_text()
     report = json.loads(rep.read_text())
     assert report["converged"] and set(report["parameters"]) >= {"esc_min_duty", "cl_max_reverse"}
+    # The thruster file holds the fitted values the report gives (those that are keys of the
+    # file; the report also names model constants such as Kb), and says it converged.
+    keys = [name for name in report["parameters"] if hasattr(th, name)]
+    assert {"esc_min_duty", "cl_max_reverse"} <= set(keys)
+    for name in keys:
+        q = report["parameters"][name]
+        assert float(getattr(th, name)) == pytest.approx(q["value"], rel=1e-6), name
+    assert out.read_text().splitlines()[0].endswith("; converged")
     assert report["held"]["esc_deadband"] == pytest.approx(34.0)
     pred_csv = tmp_path / "pred.csv"
     assert main(["thruster", "predict", str(out), T200[1], "--format", "bluerobotics",

@@ -8,6 +8,7 @@ runs, so they share one compiled chunk program (the scenario's voltages are argu
 """
 
 import math
+import re
 
 import jax.numpy as jnp
 import numpy as np
@@ -259,8 +260,61 @@ def test_resume_refuses_a_file_of_another_sweep(auviking, grid4, surge4):
 # The CLI
 
 
+def _metric_panels(fig):
+    """{metric: its panel} of a sweep figure (the visible axes titled by a metric)."""
+    return {a.get_title(): a for a in fig.axes if a.get_visible() and a.get_title()}
+
+
+def _scale(name):
+    return 180 / math.pi if mt.METRICS[name][0] == "rad" else 1.0
+
+
+def _check_grid_figure(saved, png, sweep_file):
+    """Two varied fields: one heat map per metric, its cells the file's values (12 digits), in
+    degrees for angles; axes labelled by the fields, the colour bar by the metric and unit."""
+    fig, path = saved
+    _, header, rows = sweep_file
+    assert path == png
+    panels = _metric_panels(fig)
+    assert list(panels) == list(mt.METRICS)
+    h = np.array([float(r[1]) for r in rows])
+    c = np.array([float(r[2]) for r in rows])
+    ix, iy = np.searchsorted(np.unique(h), h), np.searchsorted(np.unique(c), c)
+    for name, ax in panels.items():
+        assert ax.get_xlabel() == f"{H.split(',')[0]} (+1 tied)" and ax.get_ylabel() == CP
+        (mesh,) = ax.collections
+        z = np.ma.filled(mesh.get_array(), np.nan).reshape(2, 2)
+        want = np.array([float(r[header.index(name)]) for r in rows]) * _scale(name)
+        want[~np.isfinite(want)] = np.nan  # a straight run's turn radius (inf): a blank cell
+        np.testing.assert_allclose(z[iy, ix], want, rtol=1e-11, atol=1e-300)
+        unit = mt.METRICS[name][0]
+        bar = mesh.colorbar.ax.get_ylabel()
+        assert bar == f"{name} [{'deg' if unit == 'rad' else unit}]", bar
+
+
+def _check_line_figure(saved, png, sweep_file):
+    """One varied field: each metric a line over the field's values, in increasing order (the
+    non-finite values left out)."""
+    fig, path = saved
+    _, header, rows = sweep_file
+    assert path == png
+    panels = _metric_panels(fig)
+    assert list(panels) == list(mt.METRICS)
+    h = np.array([float(r[1]) for r in rows])
+    order = np.argsort(h)
+    for name, ax in panels.items():
+        (line,) = ax.get_lines()
+        want = np.array([float(r[header.index(name)]) for r in rows])[order] * _scale(name)
+        finite = np.isfinite(want)
+        assert finite.any() or name == "turn_radius", name
+        np.testing.assert_array_equal(line.get_xdata(), h[order][finite])
+        want = want[finite]
+        np.testing.assert_allclose(line.get_ydata(), want, rtol=1e-11, atol=1e-300)
+        assert ax.get_xlabel() == f"{H.split(',')[0]} (+1 tied)"
+
+
 @pytest.mark.slow
-def test_cli_grid_table_and_plots(tmp_path, capsys):
+def test_cli_grid_table_and_plots(tmp_path, capsys, saved_figures):
     out, png = tmp_path / "g.csv", tmp_path / "g.png"
     args = [
         "sweep",
@@ -278,8 +332,14 @@ def test_cli_grid_table_and_plots(tmp_path, capsys):
     ]
     assert main([*args, "--out", str(out), "--plot", str(png)]) == 0
     printed = capsys.readouterr().out
-    assert "4 variants of surge" in printed and "variant-steps/s" in printed
-    assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 30_000
+    meta = sw.read_sweep(out)[0]
+    m = re.search(r"(\d+) variants of surge \((\S+) s, (\d+) RK4 steps each\): (\d+) ok, "
+                  r"(\d+) failed", printed)
+    assert m, printed
+    assert (int(m[1]), float(m[2]), int(m[4]), int(m[5])) == (4, DURATION, 4, 0)
+    assert int(m[3]) == round(DURATION / float(meta["dt"]))
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    _check_grid_figure(saved_figures[0], png, sw.read_sweep(out))
     # The same variants from a table give the same rows (the source line differs).
     table = tmp_path / "t.csv"
     table.write_text(f'# heights\n"{H}",{CP}\n-0.04,-0.0508\n-0.04,0\n0.03,-0.0508\n0.03,0\n')
@@ -326,7 +386,7 @@ def test_cli_grid_table_and_plots(tmp_path, capsys):
         )
         == 0
     )
-    assert png1.read_bytes()[:4] == b"\x89PNG"
+    _check_line_figure(saved_figures[1], png1, sw.read_sweep(tmp_path / "o.csv"))
 
 
 def test_metric_functions_load_from_a_file_or_a_module(tmp_path):
