@@ -5,8 +5,7 @@ renamed over the target (``os.replace`` is atomic on POSIX and Windows). The fil
 permissions a plain ``open`` would give it (0666 less the umask), or keeps those of the file it
 replaces. A failure to write raises :class:`OutputError` naming the file.
 
-The log CSV itself (its columns, writer and reader) is :mod:`auvjax.logfile`; ``write_log``
-and ``format_log`` are still found here, by that module.
+The log CSV itself (its columns, writer and reader) is :mod:`auvjax.logfile`.
 """
 
 from __future__ import annotations
@@ -120,13 +119,3 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def __getattr__(name: str):
-    """``write_log`` and ``format_log``, which moved to :mod:`auvjax.logfile` (the module that
-    owns the log format), still import from here."""
-    if name in ("write_log", "format_log"):
-        from auvjax import logfile
-
-        return getattr(logfile, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

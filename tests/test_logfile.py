@@ -118,8 +118,8 @@ def test_unreadable_log_is_a_user_error(tmp_path, auviking):
 
 
 def test_one_log_format_module_and_its_old_names():
-    """The log format lives in auvjax.logfile; identification.logs, identification and
-    auvjax.io give the same objects under the names they always had."""
+    """The log format lives in auvjax.logfile; identification.logs and identification give
+    the same objects under the names they always had; auvjax.io has no log writer."""
     import identification
     from auvjax import io, logfile
     from identification import logs
@@ -127,7 +127,7 @@ def test_one_log_format_module_and_its_old_names():
     assert logs.read_log is logfile.read_log is identification.read_log
     assert logs.Log is logfile.Log and logs.LogError is logfile.LogError
     assert logs.BODY_CHANNELS is logfile.BODY_CHANNELS
-    assert io.write_log is logfile.write_log and io.format_log is logfile.format_log
+    assert not hasattr(io, "write_log") and not hasattr(io, "format_log")  # logfile's alone
     assert logfile.LOG_COLUMNS == log_columns(3)
     assert logfile.bench_log_columns((0, 2)) == [
         "t", "V1", "V3", "U1", "U3", "Omega1", "Omega3", "Ua1", "Ua3", "thrust1", "thrust3",
