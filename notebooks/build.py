@@ -777,7 +777,7 @@ def current_interpreter_kernel(folder: Path) -> str:
     return KERNEL
 
 
-def execute(path: Path, timeout: int = 900, quick: bool = False, save: bool | None = None,
+def execute(path: Path, timeout: int = 1800, quick: bool = False, save: bool | None = None,
             ) -> tuple[float, object]:
     """Run a notebook top to bottom in a kernel of this interpreter.
 

@@ -21,7 +21,7 @@ below a limit; enforced by a quadratic penalty that grows until they hold.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import jax
@@ -555,11 +555,29 @@ def optimize_inputs(em: ExperimentModel, tank: Tank, ps: PlanSettings,
     if ps.iterations and objective is None:
         obj.compile_in_background(_random_design(np.random.default_rng(0), shape),
                                   jnp.zeros((P, P)), mu)
+    A, S = _screen_starts(obj, ps, shape, prior, mu, rng, progress)
+    A, history, mu = _descend(obj, ps, A, S, prior, mu, progress)
+    outs = [obj.screen(a, jnp.zeros((P, P)), mu) for a in A]
+    F = np.asarray(sum(o[3] for o in outs))
+    xs_all = np.stack([np.asarray(obj.states(a)) for a in A], axis=1)  # (draws, R, T, S)
+    return PlanResult(
+        volts=np.stack([np.asarray(grid.volts(a)) for a in A]), times=grid.times,
+        information=F, rse=relative_std_errors(F), names=list(em.space.names),
+        criterion=float(criterion_value(jnp.asarray(F), ps.criterion)), history=history,
+        paths=xs_all[0], t=em.times, margins=path_margins(xs_all[0], tank),
+        margins_draws=path_margins(xs_all, tank).min(axis=0),
+        attitude=np.degrees(np.abs(xs_all[0][..., st.ANGLES][..., :2]).max(axis=1)),
+        seconds=time.perf_counter() - t0)
+
+
+def _screen_starts(obj, ps, shape, prior, mu, rng, progress):
+    """Each run in turn: the best of ``starts`` random designs given the runs before it."""
+    P = prior.shape[0]
     A, S = [], []
     for r in range(ps.runs):
         F_rest = prior + sum(S, jnp.zeros((P, P)))
         best = None
-        for j in range(ps.starts):
+        for _ in range(ps.starts):
             a = _random_design(rng, shape)
             val, c, vmax, Sj = obj.screen(a, F_rest, mu)
             if best is None or float(val) < best[0]:
@@ -569,6 +587,13 @@ def optimize_inputs(em: ExperimentModel, tank: Tank, ps: PlanSettings,
         if progress:
             progress(f"run {r + 1}/{ps.runs}: best of {ps.starts} random starts: criterion "
                      f"{best[3]:.5g}, largest constraint violation {best[4]:.3g}")
+    return A, S
+
+
+def _descend(obj, ps, A, S, prior, mu, progress):
+    """Block-coordinate descent from the screened runs: (the best knots that keep every
+    constraint, or the last ones if none did; the history; the final penalty weight)."""
+    P = prior.shape[0]
     opt = [_Adam(a, ps.learning_rate) for a in A]
     history = []
     best = (math.inf, list(A))
@@ -589,27 +614,16 @@ def optimize_inputs(em: ExperimentModel, tank: Tank, ps: PlanSettings,
             worst_v = max(worst_v, float(vmax))
         c = float(criterion_value(prior + sum(S), ps.criterion))
         history.append((c, worst_v, mu))
-        rse = relative_std_errors(prior + sum(S))
         if worst_v <= 0 and c < best[0]:
             best = (c, [o.a for o in opt])
         if progress:
+            rse = relative_std_errors(prior + sum(S))
             progress(f"iteration {it}/{ps.iterations}: criterion {c:.5g}, largest predicted "
                      f"rel. std error {100 * float(np.max(rse)):.3g}%, largest constraint "
                      f"violation {worst_v:.3g}, penalty weight {mu:g}")
         if it % ps.check_every == 0 and worst_v > 0:
             mu *= 4.0
-    A = best[1] if math.isfinite(best[0]) else [o.a for o in opt]
-    outs = [obj.screen(a, jnp.zeros((P, P)), mu) for a in A]
-    F = np.asarray(sum(o[3] for o in outs))
-    xs_all = np.stack([np.asarray(obj.states(a)) for a in A], axis=1)  # (draws, R, T, S)
-    return PlanResult(
-        volts=np.stack([np.asarray(grid.volts(a)) for a in A]), times=grid.times,
-        information=F, rse=relative_std_errors(F), names=list(em.space.names),
-        criterion=float(criterion_value(jnp.asarray(F), ps.criterion)), history=history,
-        paths=xs_all[0], t=em.times, margins=path_margins(xs_all[0], tank),
-        margins_draws=path_margins(xs_all, tank).min(axis=0),
-        attitude=np.degrees(np.abs(xs_all[0][..., st.ANGLES][..., :2]).max(axis=1)),
-        seconds=time.perf_counter() - t0)
+    return (best[1] if math.isfinite(best[0]) else [o.a for o in opt]), history, mu
 
 
 def path_margins(xs, tank: Tank) -> np.ndarray:

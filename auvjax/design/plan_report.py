@@ -11,8 +11,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-import numpy as np
-
 __all__ = ["plan_report", "report_markdown", "not_reached"]
 
 
@@ -60,8 +58,8 @@ def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, se
             "tank_margin_over_draws_m": [_num(m) for m in result.margins_draws],
             "max_abs_roll_deg": [_num(a[0]) for a in result.attitude],
             "max_abs_pitch_deg": [_num(a[1]) for a in result.attitude],
-            "optimizer_relative_std_errors": {n: _num(r) for n, r in zip(result.names,
-                                                                        result.rse)},
+            "optimizer_relative_std_errors": {
+                n: _num(r) for n, r in zip(result.names, result.rse, strict=True)},
         },
         "standard": {"runs": list(standard_runs), "criteria": _criteria(std_pred),
                      "parameters": _parameters(std_pred)},
@@ -92,7 +90,8 @@ def report_markdown(rep: dict, figures: Sequence[str], command: str) -> str:
          "", "Predicted relative standard errors (the fit's information, initial pose and "
          "velocities free), against the standard manoeuvres "
          f"({', '.join(rep['standard']['runs'])}) with the same sensors and total duration:",
-         "", "| coefficient | value | plan | standard | plan identifiable | standard identifiable |",
+         "", "| coefficient | value | plan | standard | plan identifiable "
+         "| standard identifiable |",
          "| --- | ---: | ---: | ---: | --- | --- |"]
     sp = rep["standard"]["parameters"]
     for name, p in rep["plan"]["parameters"].items():
