@@ -53,7 +53,7 @@ def draw_truths(vehicle, space, n: int, spread: float, seed: int) -> list[dict]:
     return out
 
 
-def as_run(scenario, vehicle):
+def as_run(scenario):
     """A scenario as study_cases' run: (name, duration, {thruster index: [(t, V), ...]})."""
     prof = {k - 1: list(pts) for k, pts in scenario.voltages.items()}
     return scenario.name, scenario.duration, prof
@@ -107,9 +107,9 @@ def run_all(plan_dir: Path, n_truths: int, seed: int, out: Path) -> dict:
     vehicle = load_vehicle(rep["vehicle"])
     space = ParameterSpace(vehicle, rep["free"])
     suite = load_sensors(rep["sensors"], vehicle.n_thrusters, "free", base_rate=sc.BASE_RATE)
-    plan = [as_run(load_scenario(plan_dir / f, vehicle), vehicle) for f in rep["plan"]["files"]]
+    plan = [as_run(load_scenario(plan_dir / f, vehicle)) for f in rep["plan"]["files"]]
     each = rep["runs"] * rep["run_duration_s"] / len(synthetic.SCENARIOS)
-    std = [as_run(synthetic.SCENARIOS[n].with_times(duration=each), vehicle)
+    std = [as_run(synthetic.SCENARIOS[n].with_times(duration=each))
            for n in synthetic.SCENARIOS]
     designs = {"plan": (plan, rep["plan"]["parameters"], rep["tank"]),
                "standard": (std, rep["standard"]["parameters"], None)}

@@ -120,15 +120,13 @@ class InputGrid:
     """Piecewise-linear voltages on a knot grid: knots at 0, h, 2h, ..., duration.
 
     The voltage at t = 0 is 0 (every run starts at rest); the others are free within
-    [-vmax, vmax] through V = vmax tanh(a) (a unconstrained). ``hold`` thrusters (0-based) stay
-    at 0 V.
+    [-vmax, vmax] through V = vmax tanh(a) (a unconstrained).
     """
 
     duration: float
     knot_dt: float
     vmax: float
     n_thrusters: int
-    hold: tuple = ()
 
     @property
     def times(self) -> np.ndarray:
@@ -150,10 +148,6 @@ class InputGrid:
     def volts(self, a):
         """Knot voltages (K, n) from the free values a (K - 1, n)."""
         v = self.vmax * jnp.tanh(a)
-        if self.hold:
-            keep = np.ones(self.n_thrusters)
-            keep[list(self.hold)] = 0.0
-            v = v * keep
         return jnp.concatenate([jnp.zeros((1, self.n_thrusters), v.dtype), v], axis=0)
 
     def interpolation(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -190,7 +184,6 @@ class ExperimentModel:
     suite: Mapping[str, Sensor]
     grid: InputGrid
     dt: float = 0.01
-    rate: float = 100.0
     tie: object = None
     space: ParameterSpace = field(init=False)
 
@@ -229,16 +222,19 @@ class ExperimentModel:
     def duration(self) -> float:
         return self.grid.duration
 
+    def _rollout(self, veh, x0, v_knots):
+        """States (T, S) and step-start voltages of one run from its knot voltages. No
+        checkpointing: the reverse pass keeps every step's tangents (0.5 GB for a 30 s run)
+        and runs 3x faster than recomputing them."""
+        v_full = self.W_full @ v_knots
+        xs, _ = integrate.rollout(veh, x0, v_full, self.W_half @ v_knots,
+                                  jnp.asarray(self.dt), 1, checkpoint=False, stage_loop=True)
+        return xs, v_full
+
     def _channels(self, vehicle, theta, q, v_knots):
         """Weighted channels (C, T) of the run at coefficients theta and nuisance q."""
         veh = self.space.apply(vehicle, theta)
-        x0 = self.x_rest.at[self.nuisance_index].add(q)
-        v_full = self.W_full @ v_knots
-        v_half = self.W_half @ v_knots
-        # no checkpointing: the reverse pass keeps every step's tangents (0.5 GB for a 30 s
-        # run) and runs 3x faster than recomputing them
-        xs, _ = integrate.rollout(veh, x0, v_full, v_half, jnp.asarray(self.dt), 1,
-                                  checkpoint=False, stage_loop=True)
+        xs, v_full = self._rollout(veh, self.x_rest.at[self.nuisance_index].add(q), v_knots)
         y = self.model.channels(veh, xs, v_full, self.channels)
         return y * self.weights, xs
 
@@ -261,12 +257,7 @@ class ExperimentModel:
 
     def paths(self, vehicle, theta, v_knots):
         """States (T, S) of one run, without sensitivities (for the constraints)."""
-        veh = self.space.apply(vehicle, theta)
-        v_full = self.W_full @ v_knots
-        v_half = self.W_half @ v_knots
-        xs, _ = integrate.rollout(veh, self.x_rest, v_full, v_half, jnp.asarray(self.dt), 1,
-                                  checkpoint=True, stage_loop=True)
-        return xs
+        return self._rollout(self.space.apply(vehicle, theta), self.x_rest, v_knots)[0]
 
 
 def criterion_value(F, kind: str, temperature: float = 0.05):
