@@ -215,3 +215,14 @@ def test_plan_command_refuses_bad_input_before_compute(suite_file, tmp_path, cap
         err = capsys.readouterr().err
         assert what in err, (extra, err)
     assert not (tmp_path / "p").exists()
+    # an existing --out folder whose run file would overwrite the vehicle file read
+    folder = tmp_path / "plan"
+    folder.mkdir()
+    veh = folder / "run1.toml"
+    from auvjax.vehicle import builtin_vehicles
+    veh.write_bytes(builtin_vehicles()["auviking"].read_bytes())
+    before = veh.read_bytes()
+    assert main(["plan", str(veh), "--free", "drag.cd", "--sensors", str(suite_file),
+                 "--tank", "20x8x4", "--out", str(folder)]) == 2
+    assert "is also an input" in capsys.readouterr().err
+    assert veh.read_bytes() == before

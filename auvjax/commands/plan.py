@@ -26,9 +26,11 @@ import argparse
 import json
 import math
 import time
+from pathlib import Path
 
 from auvjax.commands import common
 
+PLAN_FIGURES = ("inputs.png", "paths.png", "errors.png")
 HELP = "predict what a tank experiment's logs will identify (standard errors, identifiability)"
 
 
@@ -179,6 +181,13 @@ def _plan_inputs(args, vehicle):
     ps.check()
     em = ExperimentModel(vehicle, args.free, _suite(args, vehicle), grid, tie=args.tie or None)
     common.check_output_folder("--out", args.out)
+    if Path(args.out).is_dir():  # a folder made here holds no input; an existing one may
+        names = [f"run{r + 1}.toml" for r in range(ps.runs)] + ["report.json", "report.md"]
+        outs = [("--out", str(Path(args.out) / n)) for n in names]
+        outs += [("--out", str(Path(args.out) / n), "plot") for n in PLAN_FIGURES]
+        common.check_outputs(outs, inputs=[
+            ("the vehicle file", common.vehicle_input(args.vehicle)),
+            ("--sensors", args.sensors)])
     return tank, grid, ps, em
 
 
@@ -236,7 +245,6 @@ def _write_plan(args, vehicle, tank, grid, ps, res, runs, standard, plan_pred, s
     """The run TOMLs, the figures, then the report (each file whole or not at all)."""
     import shlex
     import sys
-    from pathlib import Path
 
     from auvjax.design import plan_plots
     from auvjax.design.plan_report import plan_report, report_markdown
