@@ -86,6 +86,10 @@ class VoltageProfile(NamedTuple):
         volts = np.stack(cols, axis=1) if cols else np.zeros((grid.size, 0))
         return VoltageProfile(jnp.asarray(grid), jnp.asarray(volts))
 
+    def table(self):
+        """The samples that :meth:`at` interpolates, (K, n): the voltages."""
+        return self.volts
+
     def at(self, t) -> jax.Array:
         """Voltages at times t (any shape): shape (*t.shape, n). Differentiable in the samples."""
         t = jnp.asarray(t)

@@ -46,7 +46,6 @@ __all__ = [
     "step",
     "rollout",
     "stage_voltages",
-    "stage_voltages_jit",
     "host_stage_voltages",
     "PreparedRun",
     "prepare_run",
@@ -319,43 +318,42 @@ def stage_voltages(inputs, dt, n_steps: int, t0=0.0):
 
     ``inputs``: anything with ``.at(t)`` (a :class:`VoltageProfile`, the stand's
     ``BenchInputs``); the times are in the dtype of its ``times`` where it has them (else the
-    default float). Traced with jnp, or on the host in numpy by :func:`host_stage_voltages`.
-    Shapes (N + 1, n) and (N, n). Computed once outside the time loop.
+    default float). Shapes (N + 1, n) and (N, n). Computed once outside the time loop.
+
+    One rule for where it runs: inputs known before the run (a scenario, a log, a sweep's
+    profile) go through :func:`host_stage_voltages`, this function in numpy, so that no
+    program depends on a profile's breakpoints; inputs that are themselves traced (planned
+    knots, a stand's inputs inside its compiled run) call it under the trace, in jnp. The two
+    agree to rounding (``tests/test_integrate.py``).
     """
     xp = np if isinstance(inputs, _HostProfile) else jnp
     i = xp.arange(n_steps + 1, dtype=getattr(getattr(inputs, "times", None), "dtype", None))
     return inputs.at(t0 + i * dt), inputs.at(t0 + (i[:-1] + 0.5) * dt)
 
 
-# One compiled program for the inputs (op by op, the interpolations cost ~1 s of compiles):
-# :func:`stage_voltages` compiled (the step count static), one program per run length for every
-# chunk of a sweep and every evaluation of a design optimisation.
-stage_voltages_jit = jax.jit(stage_voltages, static_argnums=2)
-
-
 class _HostProfile(NamedTuple):
-    """A profile's samples in float64 numpy, with :meth:`VoltageProfile.at` in numpy."""
+    """A profile's samples in float64 numpy (times (K,), the columns ``at`` interpolates
+    (K, C)), with ``at`` in numpy."""
 
     times: np.ndarray
-    volts: np.ndarray
+    table: np.ndarray
 
     def at(self, t):
-        if not self.volts.shape[1]:
+        if not self.table.shape[1]:
             return np.zeros((t.size, 0))
-        cols = [np.interp(t, self.times, self.volts[:, k]) for k in range(self.volts.shape[1])]
+        cols = [np.interp(t, self.times, self.table[:, k]) for k in range(self.table.shape[1])]
         return np.stack(cols, -1)
 
 
-def host_stage_voltages(inputs: VoltageProfile, dt: float, n_steps: int, dtype):
-    """:func:`stage_voltages` in numpy (float64, then cast to ``dtype``), outside any compiled
-    program: the program then depends only on the number of steps, not on the profile's
-    breakpoints, and compiles less."""
-    host = _HostProfile(np.asarray(inputs.times, np.float64), np.asarray(inputs.volts, np.float64))
-    v_full, v_half = stage_voltages(host, dt, n_steps)
+def host_stage_voltages(inputs, dt: float, n_steps: int, dtype, t0: float = 0.0):
+    """:func:`stage_voltages` of concrete inputs in numpy (float64, then cast to ``dtype``).
+
+    ``inputs``: a :class:`VoltageProfile` or anything with ``times`` and ``table()`` (the
+    samples of the columns its ``at`` returns, e.g. the stand's ``BenchInputs``)."""
+    host = _HostProfile(np.asarray(inputs.times, np.float64),
+                        np.asarray(inputs.table(), np.float64))
+    v_full, v_half = stage_voltages(host, float(dt), n_steps, float(t0))
     return jnp.asarray(v_full, dtype), jnp.asarray(v_half, dtype)
-
-
-_host_stage_voltages = host_stage_voltages  # the old name, which benchmarks/run.py uses
 
 
 # The classic RK4 tableau: stage times c_j (fractions of dt) and weights b_j.
@@ -593,9 +591,6 @@ class PreparedRun:
         return self.v_full[:: self.k]
 
 
-STAGE_EVALUATIONS = ("host", "compiled", "eager")
-
-
 def prepare_run(
     vehicle: Vehicle,
     inputs: VoltageProfile,
@@ -605,14 +600,9 @@ def prepare_run(
     x0=None,
     theta_limit_deg: float = THETA_LIMIT_DEG,
     method: str = "rk4",
-    *,
-    evaluate: str = "host",
 ) -> PreparedRun:
-    """The checked :class:`PreparedRun` of a manoeuvre (:func:`simulate`'s arguments).
-
-    ``evaluate`` says how the stage inputs are computed: ``host`` (numpy, float64, then cast:
-    :func:`host_stage_voltages`), ``compiled`` (:data:`stage_voltages_jit` in the run's dtype)
-    or ``eager`` (:func:`stage_voltages` op by op); the three agree to rounding (1e-15 V).
+    """The checked :class:`PreparedRun` of a manoeuvre (:func:`simulate`'s arguments); the
+    stage inputs from :func:`host_stage_voltages`.
 
     Raises:
         InputError: a time grid, inputs, initial state or method that do not fit.
@@ -625,14 +615,13 @@ def prepare_run(
         raise InputError(f"inputs give {inputs.n_thrusters} voltages, vehicle has {n} thrusters")
     dtype = jnp.asarray(vehicle.rho).dtype
     x0 = _checked_initial_state(x0, n, dtype, theta_limit_deg)
-    return _prepared(inputs, x0, dt, k, n_out, method, theta_limit_deg, dtype, evaluate)
+    return _prepared(inputs, x0, dt, k, n_out, method, theta_limit_deg, dtype)
 
 
 def prepare_scenario(vehicle: Vehicle, scenario: Scenario,
-                     theta_limit_deg: float = THETA_LIMIT_DEG, method: str = "rk4", *,
-                     evaluate: str = "compiled") -> PreparedRun:
+                     theta_limit_deg: float = THETA_LIMIT_DEG, method: str = "rk4") -> PreparedRun:
     """The :class:`PreparedRun` of a scenario (its profile, initial state and times) for this
-    vehicle; ``evaluate`` as :func:`prepare_run` (a sweep's and a design's: ``compiled``).
+    vehicle, as :func:`prepare_run`.
 
     Raises:
         ScenarioError, InputError: a scenario that does not fit the vehicle or its time grid.
@@ -642,7 +631,7 @@ def prepare_scenario(vehicle: Vehicle, scenario: Scenario,
     dtype = jnp.asarray(vehicle.rho).dtype
     x0 = scenario.initial_state(vehicle, dtype)
     prof = scenario.profile(vehicle)
-    return _prepared(prof, x0, scenario.dt, k, n_out, method, theta_limit_deg, dtype, evaluate)
+    return _prepared(prof, x0, scenario.dt, k, n_out, method, theta_limit_deg, dtype)
 
 
 def _checked_initial_state(x0, n: int, dtype, theta_limit_deg: float) -> jax.Array:
@@ -659,17 +648,8 @@ def _checked_initial_state(x0, n: int, dtype, theta_limit_deg: float) -> jax.Arr
     return x0
 
 
-def _prepared(inputs, x0, dt, k, n_out, method, theta_limit_deg, dtype, evaluate) -> PreparedRun:
-    if evaluate == "host":
-        v_full, v_half = host_stage_voltages(inputs, dt, k * n_out, dtype)
-    elif evaluate in ("compiled", "eager"):
-        prof = VoltageProfile(jnp.asarray(inputs.times, dtype), jnp.asarray(inputs.volts, dtype))
-        if evaluate == "compiled":
-            v_full, v_half = stage_voltages_jit(prof, jnp.asarray(dt, dtype), k * n_out)
-        else:
-            v_full, v_half = stage_voltages(prof, dt, k * n_out)
-    else:
-        raise ValueError(f"evaluate must be one of {STAGE_EVALUATIONS}, got {evaluate!r}")
+def _prepared(inputs, x0, dt, k, n_out, method, theta_limit_deg, dtype) -> PreparedRun:
+    v_full, v_half = host_stage_voltages(inputs, dt, k * n_out, dtype)
     if method not in ("rk4", "imex"):
         raise InputError(f"method must be 'rk4' or 'imex', got {method!r}")
     t_out = jnp.arange(n_out + 1, dtype=dtype) * (k * dt)

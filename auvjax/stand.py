@@ -85,6 +85,10 @@ class BenchInputs(NamedTuple):
             raise InputError(f"bench inputs: times not strictly increasing at sample {i}")
         return BenchInputs(jnp.asarray(t), jnp.asarray(v), jnp.asarray(u))
 
+    def table(self):
+        """The samples that :meth:`at` interpolates, (K, 2m): [V_1..V_m, U_1..U_m]."""
+        return jnp.concatenate([jnp.asarray(self.volts), jnp.asarray(self.inflow)], axis=1)
+
     def at(self, t) -> jax.Array:
         """Inputs u = [V_1..V_m, U_1..U_m] at times t (any shape): shape (*t.shape, 2m)."""
         t = jnp.asarray(t)

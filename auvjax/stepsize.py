@@ -35,6 +35,7 @@ from auvjax import kinematics as kin
 from auvjax import state as st
 from auvjax import thruster as thr
 from auvjax.errors import UserError
+from auvjax.inputs import VoltageProfile
 from auvjax.integrate import model_step
 
 __all__ = ["DEFAULT_TOL", "DT_MAX", "DT_FLOOR", "RK4_MARGIN", "StepChoice", "StepError",
@@ -132,9 +133,8 @@ def _stiffness(x, c, volts):
 
 def _volts_at(t, ptimes, pvolts):
     """Voltages (n, B) at time t of B profiles padded to P samples: ptimes (B, P), pvolts
-    (B, P, n); linear between samples, held beyond the ends (:class:`VoltageProfile`)."""
-    one = lambda tt, vv: jax.vmap(lambda col: jnp.interp(t, tt, col), in_axes=1)(vv)
-    return jax.vmap(one, out_axes=1)(ptimes, pvolts)
+    (B, P, n) (:meth:`VoltageProfile.at` of each)."""
+    return jax.vmap(lambda tt, vv: VoltageProfile(tt, vv).at(t), out_axes=1)(ptimes, pvolts)
 
 
 @partial(jax.jit, static_argnames=("n_out", "method"))

@@ -85,10 +85,10 @@ def sec_single(b: Bench):
             continue
         # The split of that compile: trace + lower vs XLA, on cleared caches.
         jax.clear_caches()
-        from auvjax.integrate import _host_stage_voltages, _simulate_jit
+        from auvjax.integrate import _simulate_jit, host_stage_voltages
 
         x0 = jnp.zeros(18, dtype)
-        v_full, v_half = _host_stage_voltages(prof, DT, n, dtype)
+        v_full, v_half = host_stage_voltages(prof, DT, n, dtype)
         t1 = time.perf_counter()
         lowered = _simulate_jit.lower(veh, x0, v_full, v_half, jnp.asarray(DT, dtype), 1, 89.0)
         t2 = time.perf_counter()

@@ -283,7 +283,7 @@ class FeatureProblem:
             for p, v in run.overrides.items():
                 if not math.isfinite(float(v)):
                     raise FeatureError(f"run {run.name!r}: override {p} = {v!r} is not finite")
-            prep = prepare_scenario(self.vehicle, sc, evaluate="eager")
+            prep = prepare_scenario(self.vehicle, sc)
             self._plans.append(dict(
                 run=run, k=prep.k, dt=float(prep.dt), t=prep.t_out,
                 x0=prep.x0, v_full=prep.v_full, v_half=prep.v_half,

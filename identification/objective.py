@@ -216,14 +216,11 @@ class FreeModel:
 
         ang_fb = fb[st.ANGLES]
         angles = [pick(c, float(ang_fb[i])) for i, c in enumerate(("phi", "theta", "psi"))]
-        tr_fb = kin.trig(*[jnp.asarray(a) for a in ang_fb])
-        vB_fb = [float(a) for a in kin.matTvec(kin.rotation(tr_fb), tuple(fb[st.VEL]))]
-        wB_fb = [float(a) for a in kin.matvec(kin.euler_rate_map_inv(tr_fb), tuple(fb[st.RATES]))]
+        vB_fb, wB_fb = (np.asarray(a).tolist() for a in
+                        _body_velocities(ang_fb, fb[st.VEL], fb[st.RATES]))
         v_B = [pick(c, vB_fb[i]) for i, c in enumerate("uvw")]
         w_B = [pick(c, wB_fb[i]) for i, c in enumerate("pqr")]
-        tr = kin.trig(*[jnp.asarray(a) for a in angles])
-        v_I = [float(a) for a in kin.matvec(kin.rotation(tr), tuple(v_B))]  # v_I = R v_B
-        betadot = [float(a) for a in kin.matvec(kin.euler_rate_map(tr), tuple(w_B))]  # T omega
+        v_I, betadot = (np.asarray(a) for a in _state_velocities(np.asarray(angles), v_B, w_B))
         x = fb.copy()
         x[st.VEL] = v_I
         x[st.RATES] = betadot
@@ -233,6 +230,25 @@ class FreeModel:
             x[st.ua_index(k)] = pick(f"Ua{k + 1}", float(fb[st.ua_index(k)]))
             x[st.omega_index(k)] = pick(f"Omega{k + 1}", float(fb[st.omega_index(k)]))
         return x, measured
+
+
+@jax.jit
+def _body_velocities(angles, v_I, betadot):
+    """(v_B, omega_B) of a state's v_I and Bryant-angle rates: v_B = R^T v_I, omega = T^-1
+    betadot (model.md), compiled once rather than op by op."""
+    tr = kin.trig(angles[0], angles[1], angles[2])
+    v_B = kin.matTvec(kin.rotation(tr), tuple(v_I))
+    w_B = kin.matvec(kin.euler_rate_map_inv(tr), tuple(betadot))
+    return jnp.stack(v_B), jnp.stack(w_B)
+
+
+@jax.jit
+def _state_velocities(angles, v_B, w_B):
+    """The inverse of :func:`_body_velocities`: (v_I = R v_B, betadot = T omega)."""
+    tr = kin.trig(angles[0], angles[1], angles[2])
+    v_I = kin.matvec(kin.rotation(tr), tuple(jnp.asarray(v_B)))
+    betadot = kin.matvec(kin.euler_rate_map(tr), tuple(jnp.asarray(w_B)))
+    return jnp.stack(v_I), jnp.stack(betadot)
 
 
 class BenchModel:
@@ -521,7 +537,8 @@ def _cut_log(model, gi, log, n_steps, grid: _Grid, settings: Settings, free_el, 
     prev_src = None
     for j in range(max(1, int(math.ceil(n_steps / L - tol)))):
         t0 = log.t0 + j * L * dt
-        u_full, u_half = (np.asarray(u) for u in integrate.stage_voltages(profile, dt, L, t0))
+        u_full, u_half = (np.asarray(u) for u in
+                          integrate.host_stage_voltages(profile, dt, L, np.float64, t0))
         starts = j == 0 or shooting
         if starts:
             s_id = first_src + len(sources)

@@ -217,26 +217,37 @@ def test_host_stage_voltages_equal_the_traced_ones():
     empty = VoltageProfile(jnp.asarray([0.0, 1.0]), jnp.zeros((2, 0)))
     vf, vh = host_stage_voltages(empty, 1e-3, 10, jnp.float64)
     assert vf.shape == (11, 0) and vh.shape == (10, 0)
+    # a later start (a fit's pieces) and the stand's inputs, whose columns are [V..., U...]
+    from auvjax.stand import BenchInputs
+
+    bench = BenchInputs.sampled([0.0, 0.2, 0.5], [[0.0, 1.0], [6.0, 2.0], [-2.0, 0.0]],
+                                [[0.0, 0.1], [0.3, 0.2], [0.0, 0.0]])
+    for inputs in (prof, bench):
+        got = host_stage_voltages(inputs, 2e-3, 100, jnp.float64, t0=0.137)
+        want = stage_voltages(inputs, 2e-3, 100, 0.137)
+        for g, w in zip(got, want, strict=True):
+            assert g.shape == w.shape
+            np.testing.assert_allclose(g, w, rtol=0, atol=1e-12)
+    assert float(got[0][0, 3]) == pytest.approx(0.1 + (0.2 - 0.1) * 0.137 / 0.2)  # U_2 at t0
 
 
 def test_prepared_run_of_a_scenario(auviking):
-    """prepare_scenario: the stage inputs, initial state and output times of a scenario, the
-    same to rounding whichever way the stage inputs are evaluated; bad options refused."""
-    from auvjax.integrate import STAGE_EVALUATIONS, prepare_run, prepare_scenario
+    """prepare_scenario: the stage inputs (V1's ramp at the step starts and middles),
+    initial state and output times of a scenario; a bad method refused."""
+    from auvjax.integrate import prepare_run, prepare_scenario
     from auvjax.scenarios import Scenario
 
     sc = Scenario("ramp", 0.5, {1: ((0.0, 0.0), (0.13, 12.0))}, initial={"psi": 0.2})
-    runs = {e: prepare_scenario(auviking, sc, evaluate=e) for e in STAGE_EVALUATIONS}
-    for run in runs.values():
-        assert (run.k, run.n_out, run.n_steps) == (10, 50, 500)
-        assert run.v_full.shape == (501, 3) and run.v_half.shape == (500, 3)
-        assert run.volts_out.shape == (51, 3) and float(run.t_out[-1]) == pytest.approx(0.5)
-        assert float(run.x0[state.ANGLES][2]) == 0.2
-    for run in runs.values():
-        for a, b in ((run.v_full, runs["host"].v_full), (run.v_half, runs["host"].v_half)):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-12)
-    with pytest.raises(ValueError, match="evaluate"):
-        prepare_scenario(auviking, sc, evaluate="later")
+    run = prepare_scenario(auviking, sc)
+    assert (run.k, run.n_out, run.n_steps) == (10, 50, 500)
+    assert run.v_full.shape == (501, 3) and run.v_half.shape == (500, 3)
+    assert run.volts_out.shape == (51, 3) and float(run.t_out[-1]) == pytest.approx(0.5)
+    assert float(run.x0[state.ANGLES][2]) == 0.2
+    t = np.arange(501) * 1e-3
+    np.testing.assert_allclose(run.v_full[:, 0], np.minimum(t / 0.13, 1.0) * 12.0, atol=1e-12)
+    np.testing.assert_allclose(run.v_half[:, 0], np.minimum((t[:-1] + 5e-4) / 0.13, 1.0) * 12.0,
+                               atol=1e-12)
+    assert not np.any(np.asarray(run.v_full[:, [1, 2]]))
     with pytest.raises(InputError, match="method"):
         prepare_run(auviking, sc.profile(auviking), 0.5, 1e-3, 0.01, method="euler")
 

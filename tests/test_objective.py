@@ -135,6 +135,9 @@ def test_group_is_a_pytree_of_its_arrays_with_the_layout_static(bench_fit):
     profile = g.logs[0][1].bench_inputs()
     i = np.arange(g.L + 1)
     p = 1
-    np.testing.assert_array_equal(g.u_full[p], profile.at(jnp.asarray(g.piece_t0[p] + i * dt)))
-    np.testing.assert_array_equal(
-        g.u_half[p], profile.at(jnp.asarray(g.piece_t0[p] + (i[:-1] + 0.5) * dt)))
+    # the host-side stage inputs (numpy) against the profile's own interpolation (jnp)
+    np.testing.assert_allclose(g.u_full[p], profile.at(jnp.asarray(g.piece_t0[p] + i * dt)),
+                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        g.u_half[p], profile.at(jnp.asarray(g.piece_t0[p] + (i[:-1] + 0.5) * dt)),
+        rtol=0, atol=1e-12)
