@@ -110,6 +110,38 @@ def test_rows_equal_single_simulations(auviking, grid4, surge4):
 
 
 @pytest.mark.slow
+def test_compiled_ahead_is_used_when_it_is_the_same_program(auviking, grid4, surge4):
+    """A chunk program compiled in a thread (``--dt auto`` compiles one for its largest step
+    while it chooses) is what the sweep runs if it was made for the same steps, outputs,
+    blocks and columns, giving the same rows; one for another step is not used."""
+    res, _ = surge4
+    ahead = sw.compile_sweep(auviking, SURGE, grid4, block=BLOCK, background=True)
+    again = sw.sweep(auviking, SURGE, grid4, block=BLOCK, compiled=ahead)
+    np.testing.assert_array_equal(again.values, res.values)
+    assert again.compile_s <= ahead.result()[1]  # it waited for the thread, did not compile
+    other = sw.compile_sweep(auviking, SURGE.with_times(dt=2e-3), grid4, block=BLOCK)
+    assert other.key != ahead.key
+    same = sw.compile_sweep(set_values(auviking, {"body.mass": 40.0}), SURGE, grid4,
+                            block=BLOCK)
+    assert same.key == ahead.key  # values are arguments, not part of the program
+    np.testing.assert_array_equal(
+        sw.sweep(auviking, SURGE, grid4, block=BLOCK, compiled=other).values, res.values)
+
+
+@pytest.mark.parametrize("n, block", [(1, 8), (100, 104), (576, 576), (577, 296), (1500, 376),
+                                      (4096, 512)])
+def test_default_block_shares_the_variants_out_evenly(n, block):
+    """Blocks of at most 1024 variants and ~1 GB (a 30 s run at 10 ms: 576), the variants
+    shared out over an even number of blocks: 4,096 in 8 blocks of 512 (not 7 of 576 and a
+    padded eighth)."""
+    got = sw._default_block("cpu", 3000, 18, 8, n)
+    assert got == block and got % 8 == 0 and got <= 576
+    blocks = math.ceil(n / got)
+    assert blocks == 1 or blocks % 2 == 0 or blocks * got - n < got
+    assert blocks * got - n < 8 * blocks
+
+
+@pytest.mark.slow
 def test_turn_rows_give_roll_yaw_and_radius(auviking, grid4, tmp_path):
     res = sw.sweep(auviking, TURN, grid4, block=BLOCK)
     for i in (0, 3):

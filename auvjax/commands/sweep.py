@@ -159,7 +159,6 @@ def user_metrics(items) -> dict:
 def run(args: argparse.Namespace) -> int:
     setup_jax(args)
 
-    import jax
     import jax.numpy as jnp
 
     from auvjax.design import sweep as sw
@@ -200,6 +199,7 @@ def run(args: argparse.Namespace) -> int:
     metrics = user_metrics(args.metric)
     vehicle = vehicle.astype(jnp.float32 if args.float32 else jnp.float64)
     common.enable_compilation_cache()
+    ahead = compile_ahead(args, scenario, vehicle, variants, metrics)
     scenario, choice = common.choose_step(args, scenario, vehicle, "rk4",
                                           variants=representatives(vehicle, variants),
                                           quiet=args.quiet)
@@ -217,24 +217,49 @@ def run(args: argparse.Namespace) -> int:
         block=args.chunk,
         devices=args.devices,
         progress=not args.quiet,
+        compiled=ahead,
     )
-    main_process = jax.process_index() == 0
-    if args.plot and main_process:
+    show_results(args, res, vehicle, scenario, len(variants), t_start)
+    return 0
+
+
+def show_results(args, res, vehicle, scenario, n_variants: int, t_start: float) -> None:
+    """The plot, the current warning and the summary, on the main process."""
+    import jax
+
+    if jax.process_index() != 0:
+        return
+    if args.plot:
         from auvjax.design.plots import plot_sweep
 
         title = (
             f"{vehicle.name}: {scenario.name} ({scenario.duration:g} s, dt {scenario.dt:g} s), "
-            f"{len(variants)} variants"
+            f"{n_variants} variants"
         )
         plot_sweep(res, args.plot, title)
-    if main_process:
-        warn_peak_current(res)
-    if not args.quiet and main_process:
+    warn_peak_current(res)
+    if not args.quiet:
         print(summary_text(res, scenario, time.perf_counter() - t_start))
         for what in ("out", "plot"):
             if getattr(args, what):
                 print(f"wrote {getattr(args, what)}")
-    return 0
+
+
+def compile_ahead(args, scenario, vehicle, variants, metrics):
+    """With ``--dt auto``: the chunk program for the largest step the choice tries (the one it
+    takes whenever that step is accurate and stable), compiled in a thread while the step is
+    chosen (the two compiles take a core each); None with a fixed step."""
+    import dataclasses
+
+    from auvjax import stepsize
+    from auvjax.design import sweep as sw
+
+    if scenario.dt_given:
+        return None
+    guess = dataclasses.replace(scenario, dt=stepsize.ladder(scenario.output_dt)[0],
+                                method="rk4", dt_given=True)
+    return sw.compile_sweep(vehicle, guess, variants, metrics=metrics, block=args.chunk,
+                            devices=args.devices, background=True)
 
 
 def warn_peak_current(res) -> None:

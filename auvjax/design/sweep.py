@@ -36,10 +36,12 @@ from __future__ import annotations
 import math
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -92,6 +94,8 @@ __all__ = [
     "table",
     "read_table",
     "sweep",
+    "compile_sweep",
+    "CompiledSweep",
     "read_sweep",
     "count_vary",
     "unfinished_path",
@@ -212,15 +216,19 @@ def use_host_devices(n: int | None = None) -> int | None:
 
 
 def _default_block(platform: str, n_out: int, n_state: int, itemsize: int, n_variants: int) -> int:
-    """Variants per device per chunk: 1024 (2 CPU devices, 30 s surge, per device 128, 512,
-    1024, 2048 variants: 266, 250, 214, 198 ns per variant-step), within ~1 GB per device
-    (the states at the output interval and their reductions)."""
-    b = 1024
+    """Variants per device per chunk: at most 1024 (2 CPU devices, 30 s surge, per device 128,
+    512, 1024, 2048 variants: 266, 250, 214, 198 ns per variant-step), within ~1 GB per device
+    (the states at the output interval and their reductions); the variants then shared out
+    evenly over an even number of blocks (two devices, or one, finish together) so that the
+    last block carries little padding. It depends on the sweep alone, never on the devices."""
+    cap = 1024
     per_variant = (n_out + 1) * n_state * itemsize * 4  # trajectory and its reductions
-    b = min(b, max(8, int(1e9 // per_variant)))
-    b = min(b, -(-n_variants // 8) * 8)  # a small sweep: one block, no big padding
-    return max(8, b // 8 * 8)
-
+    cap = max(8, min(cap, int(1e9 // per_variant)) // 8 * 8)
+    n_blocks = -(-n_variants // cap)
+    if n_blocks > 1:
+        n_blocks += n_blocks % 2
+    per_block = math.ceil(n_variants / max(n_blocks, 1))
+    return max(8, math.ceil(per_block / 8) * 8)
 
 
 def _check_user_metrics(user, columns, plan_args) -> tuple:
@@ -301,6 +309,7 @@ def sweep(
     devices: int | None = None,
     progress: bool | Callable | None = None,
     theta_limit_deg: float = THETA_LIMIT_DEG,
+    compiled: CompiledSweep | None = None,
 ) -> SweepResult:
     """Run every variant of ``variants`` through ``scenario`` and compute their metrics.
 
@@ -323,6 +332,9 @@ def sweep(
         progress: True for a progress bar on stderr, or ``fn(done, total, chunk, n_chunks)``
             called after every chunk.
         theta_limit_deg: |theta| that counts as the Euler-angle singularity.
+        compiled: the chunk program from :func:`compile_sweep` (perhaps still compiling in
+            the background); used if it was made for the same program (steps, outputs,
+            blocks, devices, columns, metrics), else the sweep compiles its own.
 
     Returns:
         A :class:`SweepResult` for all variants (on every process).
@@ -347,7 +359,7 @@ def sweep(
     mine = [j for j in range(plan.n_blocks) if j % nproc == proc and j not in done_blocks]
     chunks = [mine[c : c + nd] for c in range(0, len(mine), nd)]
 
-    engine = _Engine(plan, vehicle, local)
+    engine = _Engine(plan, vehicle, local, compiled)
     report = progress if callable(progress) else None
     bar = None
     if progress is True:
@@ -379,12 +391,56 @@ def _local_devices(devices: int | None) -> list:
 
 
 
+class CompiledSweep:
+    """A sweep's chunk program compiled ahead (:func:`compile_sweep`), in a thread or not."""
+
+    def __init__(self, key: tuple, job: Callable, background: bool):
+        self.key, self._job, self._out = key, job, None
+        self._thread = threading.Thread(target=self._work, daemon=True) if background else None
+        if self._thread is None:
+            self._work()
+        else:
+            self._thread.start()
+
+    def _work(self) -> None:
+        t0 = time.perf_counter()
+        try:
+            self._out = (self._job(), time.perf_counter() - t0)
+        except Exception as exc:  # noqa: BLE001  re-raised where the program is asked for
+            self._out = exc
+
+    def result(self) -> tuple[Any, float]:
+        """(the compiled program, seconds its compile took), waiting for the thread."""
+        if self._thread is not None:
+            self._thread.join()
+        if isinstance(self._out, Exception):
+            raise self._out
+        return self._out
+
+
+def compile_sweep(vehicle: Vehicle, scenario: Scenario, variants: Variants, *,
+                  metrics=None, block: int | None = None, devices: int | None = None,
+                  theta_limit_deg: float = THETA_LIMIT_DEG,
+                  background: bool = False) -> CompiledSweep:
+    """The chunk program that :func:`sweep` with these arguments runs, compiled now or (with
+    ``background``) in a thread, to be passed as ``sweep(..., compiled=)``.
+
+    The program depends on the scenario's step count, output count and dtype, the variants'
+    columns and count, the metrics and the devices, not on any value: ``auvjax sweep --dt
+    auto`` compiles it for the step it will most likely choose while it chooses.
+    """
+    plan = _plan(vehicle, scenario, variants, metrics, block, theta_limit_deg)
+    engine = _Engine(plan, vehicle, _local_devices(devices))
+    return CompiledSweep(engine.key, engine.lower_and_compile, background)
+
+
 class _Engine:
     """The compute of a sweep: the chunk program, compiled once for the plan's inputs (the
     :class:`~auvjax.integrate.PreparedRun`, replicated on every device), and its chunks run one
     after the other, each dispatched before the previous one's rows are collected."""
 
-    def __init__(self, plan: SweepPlan, vehicle: Vehicle, local: Sequence):
+    def __init__(self, plan: SweepPlan, vehicle: Vehicle, local: Sequence,
+                 compiled: CompiledSweep | None = None):
         self.plan, self.nd = plan, len(local)
         run = plan.run
         dt = jnp.asarray(run.dt, plan.dtype)
@@ -403,13 +459,27 @@ class _Engine:
         self.args = jax.device_put(
             (vehicle, run.x0, run.v_full, run.v_half, run.t_out, dt), replicated
         )
-
-    def compile(self):
-        plan = self.plan
-        shape = jax.ShapeDtypeStruct(
+        self.values = jax.ShapeDtypeStruct(
             (len(plan.variants.columns), self.nd * plan.block), plan.dtype, sharding=self.split
         )
-        return _chunk.lower(*self.args, shape, **self.statics).compile()
+        leaves, tree = jax.tree_util.tree_flatten((self.args, self.values))
+        self.key = (tree, tuple((a.shape, str(a.dtype)) for a in leaves),
+                    tuple(sorted(self.statics.items(), key=lambda kv: kv[0])))
+        self.ahead = compiled if compiled is not None and compiled.key == self.key else None
+
+    def lower_and_compile(self):
+        return _chunk.lower(*self.args, self.values, **self.statics).compile()
+
+    def compile(self) -> tuple[Any, float, str]:
+        """(program, seconds, how): compiled ahead if that was for this program, else now."""
+        if self.ahead is not None:
+            t0 = time.perf_counter()
+            program, seconds = self.ahead.result()
+            return program, time.perf_counter() - t0, f" (compiled ahead in {seconds:.1f} s)"
+        t0 = time.perf_counter()
+        program = self.lower_and_compile()
+        seconds = time.perf_counter() - t0
+        return program, seconds, f" (compiled in {seconds:.1f} s)"
 
     def run(self, chunks, recs, target, bar, report, total) -> tuple[float, float, int]:
         """Run the chunks, adding their records to ``recs`` and appending their rows to
@@ -419,11 +489,9 @@ class _Engine:
         computed = 0
         if not chunks:
             return compile_s, run_s, computed
-        t0 = time.perf_counter()
-        compiled = self.compile()
-        compile_s = time.perf_counter() - t0
+        compiled, compile_s, how = self.compile()
         if bar:
-            bar(0, 0, len(chunks), f" (compiled in {compile_s:.1f} s)")
+            bar(0, 0, len(chunks), how)
         pending = None
         t_run = time.perf_counter()
         for c, blocks in enumerate([*chunks, None]):
