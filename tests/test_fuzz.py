@@ -718,11 +718,11 @@ def cases(n: int, seed: int) -> list[Case]:
 @pytest.fixture
 def no_compute(monkeypatch):
     """Every command's compute replaced by a failure: every input here must be refused first."""
-    import auvjax.studies.calibration
     import auvjax.design.gradient
-    import auvjax.integrate
-    import auvjax.studies.reproduction
     import auvjax.design.sweep
+    import auvjax.integrate
+    import auvjax.studies.calibration
+    import auvjax.studies.reproduction
     import identification
     import identification.synthetic
 
@@ -741,7 +741,8 @@ def no_compute(monkeypatch):
                          (identification, "fit"), (auvjax.design.gradient, "optimize"),
                          (identification.synthetic, "make_free_log"),
                          (identification.synthetic, "make_bench_log"),
-                         (auvjax.studies.calibration, "calibrate"), (auvjax.studies.reproduction, "reproduce")]:
+                         (auvjax.studies.calibration, "calibrate"),
+                         (auvjax.studies.reproduction, "reproduce")]:
         monkeypatch.setattr(module, name, fail)
     monkeypatch.setenv("AUVJAX_CACHE_DIR", "")
 

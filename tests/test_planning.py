@@ -19,9 +19,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import study_cases as sc  # noqa: E402
 
 from auvjax.cli import main  # noqa: E402
+from auvjax.design.planning import predict  # noqa: E402
 from auvjax.scenarios import Scenario  # noqa: E402
 from identification import fit, read_log  # noqa: E402
-from auvjax.design.planning import predict  # noqa: E402
 from identification.sensors import load_sensors  # noqa: E402
 
 FREE = "drag.cd[0],drag.cd[2],drag.rotational[2],thrusters.port.gamma,thrusters.vertical.dbeta"

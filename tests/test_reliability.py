@@ -18,8 +18,8 @@ import pytest
 
 import identification
 from auvjax import BUILTIN_SCENARIOS, set_values
-from auvjax.design import sweep as sw
 from auvjax.cli import main
+from auvjax.design import sweep as sw
 from auvjax.errors import UserError
 from auvjax.io import OutputError, atomic_write_text
 from auvjax.vehicle import VehicleError, check_vehicle, dump_vehicle, load_vehicle
@@ -44,9 +44,9 @@ def digest(path) -> str:
 @pytest.fixture
 def no_compute(monkeypatch):
     """Every command's compute replaced by a failure: a refusal must come first."""
-    import auvjax.studies.calibration
     import auvjax.design.gradient
     import auvjax.integrate
+    import auvjax.studies.calibration
     import auvjax.studies.reproduction
     import identification.synthetic
 

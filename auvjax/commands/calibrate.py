@@ -19,7 +19,8 @@ HELP = "calibrate the estimated coefficients to the seed report's figures"
 
 
 def register(sub) -> None:
-    p = sub.add_parser("calibrate", help=HELP, description=HELP + " (auvjax/studies/calibration.py).")
+    p = sub.add_parser("calibrate", help=HELP,
+                       description=HELP + " (auvjax/studies/calibration.py).")
     common.add_vehicle_argument(p, optional=True)
     p.add_argument("--out", help="calibrated vehicle TOML to write "
                    "(the shipped one: auvjax/data/auviking-calibrated.toml)")
@@ -39,9 +40,9 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvjax.studies import calibration
     from auvjax.errors import UserError
     from auvjax.io import atomic_write_text
+    from auvjax.studies import calibration
     from auvjax.vehicle import load_vehicle, save_vehicle
 
     t_start = time.perf_counter()

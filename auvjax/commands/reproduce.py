@@ -33,10 +33,10 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvjax.studies import reproduction, reproduction_plots
     from auvjax.errors import UserError
     from auvjax.io import atomic_write_text
     from auvjax.plotting import plot_run
+    from auvjax.studies import reproduction, reproduction_plots
     from auvjax.vehicle import load_vehicle
 
     t_start = time.perf_counter()

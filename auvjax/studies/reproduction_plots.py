@@ -1,8 +1,8 @@
 """Focused figures of the reproduction, in the spirit of the seed's Figs. 19-27.
 
 Each overlays the reference vehicle (dashed) and the calibrated one (solid), from the
-outputs :func:`auvjax.studies.reproduction.run_cases` returns ({case: outputs}); each function writes
-one PNG atomically and returns its caption.
+outputs :func:`auvjax.studies.reproduction.run_cases` returns ({case: outputs}); each function
+writes one PNG atomically and returns its caption.
 """
 
 from __future__ import annotations
