@@ -53,7 +53,7 @@ from auvjax import state as st
 from auvjax.errors import UserError
 from auvjax.vehicle import Vehicle
 from identification.logs import Log, measured_channels
-from identification.parameters import ParameterSpace
+from identification.parameters import ParameterSpace, apply_parameters
 
 __all__ = [
     "Settings",
@@ -166,7 +166,21 @@ def _measured_at(log: Log, channel: str, t: float, window: float) -> float | Non
     return None
 
 
-class FreeModel:
+class _Model:
+    """Equal (and hashed) by kind and thrusters: a compiled function's static layout holds
+    its model, so equal models share compilations."""
+
+    kind = ""
+    thrusters: tuple = ()
+
+    def __eq__(self, other):
+        return type(other) is type(self) and other.thrusters == self.thrusters
+
+    def __hash__(self):
+        return hash((self.kind, self.thrusters))
+
+
+class FreeModel(_Model):
     """The free-swimming vehicle: state (12 + 2n,), inputs the n voltages."""
 
     kind = "free"
@@ -235,7 +249,7 @@ class FreeModel:
         return x, measured
 
 
-class BenchModel:
+class BenchModel(_Model):
     """Thrusters on a bench: state [Ua, Omega] per bench thruster, inputs [V..., U...]."""
 
     kind = "bench"
@@ -627,7 +641,7 @@ def _build_group(model, logs, settings: Settings) -> Group:
 
 
 class FitProblem:
-    """Weighted least squares over several logs; built once, compiled functions reused.
+    """Weighted least squares over several logs, its functions compiled once per layout.
 
     Args:
         vehicle: the starting vehicle (float64).
@@ -639,9 +653,15 @@ class FitProblem:
     :attr:`state_entries`). Weights (1/sigma per row) are an argument, so re-estimating the
     noise does not recompile.
 
-    ``compile_from``: another problem whose compiled functions this one reuses; the logs may
-    differ only in their measured values and initial states (same channels, sample times and
-    gaps, same vehicle, free parameters and settings), else :class:`FitSetupError`.
+    The compiled functions are module-level: they take the problem's layout (the vehicle as
+    traced leaves; the free parameters, the groups' static parts and the settings they read
+    as static data) and its arrays, so JAX's cache compiles them once for every problem of
+    the same layout and array shapes.
+
+    ``compile_from``: another problem this one promises to share those compilations with; the
+    logs may differ only in their measured values and initial states (same channels, sample
+    times and gaps, same free parameters and starting values, settings and vehicle layout;
+    the vehicle's other values may differ), else :class:`FitSetupError`.
     """
 
     def __init__(self, vehicle: Vehicle, logs: list[Log], space: ParameterSpace, settings: Settings,
@@ -677,33 +697,18 @@ class FitProblem:
         self.channel_names = sorted({c for g in self.groups for c in g.channels},
                                     key=lambda c: _channel_order(c))
         self._data = [g.data() for g in self.groups]
-        if compile_from is None:
-            self._build_functions()
-        else:
-            if compile_from.signature() != self.signature():
-                raise FitSetupError(
-                    "compile_from: the logs, vehicle, free parameters or settings differ in "
-                    "layout from the compiled problem's"
-                )
-            for name in ("_residual_jit", "_linearize_jit", "_jacobian_dense_jit",
-                         "_value_and_grad_jit"):
-                setattr(self, name, getattr(compile_from, name))
-
-    def signature(self) -> tuple:
-        """Everything the compiled functions depend on besides their array arguments."""
-        import jax as _jax
-
-        veh = tuple(np.asarray(a).tobytes() for a in _jax.tree_util.tree_leaves(self.vehicle))
-        prm = tuple((p.name, p.paths, p.initial, p.transform, p.lower, p.upper, p.scale)
-                    for p in self.space.params)
-        # Closed-over (static) parts only; array arguments may differ (a new shape retraces).
-        groups = tuple(
-            (g.model.key(), tuple(g.channels), g.k, g.L, g.n_kept, g.free_el,
-             g.src_free.shape, g.col.tobytes(), g.pair_a.size, g.model.scales.tobytes())
-            for g in self.groups
-        )
-        st_ = self.settings
-        return (veh, prm, groups, st_.dt, st_.checkpoint, st_.stage_loop, self.size)
+        self._layout = _Layout(
+            vehicle=self.vehicle, params=space.params,
+            groups=tuple(_GroupLayout(g.model, tuple(g.channels), g.k, g.free_el,
+                                      bool(g.pair_a.size)) for g in self.groups),
+            n_params=space.n, size=self.size, dt=float(settings.dt),
+            checkpoint=bool(settings.checkpoint), stage_loop=bool(settings.stage_loop),
+            method=settings.method)
+        if compile_from is not None and _shapes(compile_from) != _shapes(self):
+            raise FitSetupError(
+                "compile_from: the logs, vehicle, free parameters or settings differ in "
+                "layout from the compiled problem's"
+            )
 
     # ---- layout helpers ----------------------------------------------------------------
 
@@ -772,204 +777,29 @@ class FitProblem:
             out.append(x0)
         return out
 
-    # ---- traced pieces -----------------------------------------------------------------
-
-    def _split_z(self, z):
-        theta = z[: self.n_params]
-        xfs = []
-        for g in self.groups:
-            F = len(g.free_el)
-            colv = jnp.asarray(g.col)
-            zpad = jnp.concatenate([z, jnp.zeros(1, z.dtype)])
-            xf = jnp.where(colv >= 0, zpad[jnp.where(colv >= 0, colv, self.size)], 0.0)
-            xfs.append(xf.reshape(g.src_free.shape[0], F))
-        return theta, xfs
-
-    def _chain(self, gi: int, theta, xf, d, active, checkpoint: bool = False):
-        """Simulate every piece of group gi: (yhat (n_p, R), x_end (n_p, S), ok (n_p,), Y).
-
-        ``active`` (n_p,) bool: pieces whose failure counts (see :meth:`weights`)."""
-        g = self.groups[gi]
-        model = g.model
-        dt, k = self.settings.dt, g.k
-        vehicle = self.space.apply(self.vehicle, theta)
-        scales = jnp.asarray(model.scales)
-        free_el = jnp.asarray(np.asarray(g.free_el, np.int64), jnp.int32)
-        X0 = d.x0_base
-        if len(g.free_el):
-            X0 = X0.at[:, free_el].add(d.src_free * scales[free_el][None, :] * xf)
-        names = g.channels
-
-        def body(x_carry, p):
-            x_start = jnp.where(p["reset"], X0[p["src"]], x_carry)
-            xs, status = model.rollout(vehicle, x_start, p["u_full"], p["u_half"], dt, k,
-                                       checkpoint, self.settings.stage_loop,
-                                       self.settings.method)
-            Y = model.channels(vehicle, xs, p["u_full"][::k], names)  # (C, n_kept)
-            vals = Y[p["row_ch"][:, None], p["row_idx"]]  # (R, 4)
-            yhat = jnp.sum(vals * p["row_w"], axis=1)
-            ok = (status.code == 0) | (status.step > p["valid"]) | ~p["active"]
-            return xs[-1], (yhat, xs[-1], ok, Y)
-
-        per_piece = {key: getattr(d, key) for key in ("reset", "src", "valid", "u_full",
-                                                      "u_half", "row_ch", "row_idx", "row_w")}
-        per_piece["active"] = active
-        _, (yhat, x_end, ok, Y) = jax.lax.scan(body, jnp.zeros(model.size, X0.dtype), per_piece)
-        return yhat, x_end, ok, Y, X0
-
-    def _group_residual(self, gi, theta, xf, d, w, checkpoint=False):
-        g = self.groups[gi]
-        yhat, x_end, ok, Y, X0 = self._chain(gi, theta, xf, d, w["active"], checkpoint)
-        r_meas = _weighted(yhat - d.row_y, w["rows"])
-        parts = [r_meas.reshape(-1)]
-        if g.pair_a.size:
-            sig = w["continuity"] * jnp.asarray(g.model.scales)
-            r_c = (x_end[d.pair_end_piece] - X0[d.pair_b]) / sig[None, :]
-            r_c = jnp.where(w["active"][d.pair_end_piece][:, None], r_c, 0.0)
-            parts.append(r_c.reshape(-1))
-        return jnp.concatenate(parts), jnp.all(ok), (yhat, Y, x_end)
-
-    def _residual(self, z, data, weights, checkpoint=False):
-        theta, xfs = self._split_z(z)
-        rs, oks, aux = [], [], []
-        for gi in range(len(self.groups)):
-            r, ok, a = self._group_residual(gi, theta, xfs[gi], data[gi], weights[gi], checkpoint)
-            rs.append(r)
-            oks.append(ok)
-            aux.append(a)
-        return jnp.concatenate(rs), jnp.all(jnp.stack(oks)), aux
-
-    def _group_blocks(self, gi, theta, xf, d, w):
-        """Local Jacobian blocks of group gi: list of (rows r (n, m), J (n, m, c), cols (n, c))."""
-        g = self.groups[gi]
-        F = len(g.free_el)
-        P = self.n_params
-
-        def outputs(th, c):
-            xf_c = xf + c[None, :] * d.src_free if F else xf
-            yhat, x_end, ok, Y, X0 = self._chain(gi, th, xf_c, d, w["active"])
-            return (yhat, x_end), (yhat, x_end, ok, X0, Y)
-
-        if F:
-            jac, (yhat, x_end, ok, X0, Y) = jax.jacfwd(outputs, argnums=(0, 1), has_aux=True)(
-                theta, jnp.zeros(F, theta.dtype)
-            )
-            (dy_t, dy_c), (dx_t, dx_c) = jac
-        else:
-            (dy_t, dx_t), (yhat, x_end, ok, X0, Y) = jax.jacfwd(
-                lambda th: outputs(th, jnp.zeros(0, theta.dtype)), has_aux=True
-            )(theta)
-        dummy = self.size  # an extra column, dropped at the end
-        blocks = []
-        # Measurement rows: columns theta + this piece's source's free entries.
-        r_meas = _weighted(yhat - d.row_y, w["rows"])
-        n_p = r_meas.shape[0]
-        Jm = _weighted(dy_t, w["rows"][..., None])  # (n_p, R, P)
-        cols = jnp.broadcast_to(jnp.arange(P), (n_p, P))
-        if F:
-            Jm = jnp.concatenate([Jm, _weighted(dy_c, w["rows"][..., None])], axis=2)
-            c_src = d.col[d.src]
-            cols = jnp.concatenate([cols, jnp.where(c_src >= 0, c_src, dummy)], axis=1)
-        blocks.append((r_meas, Jm, cols))
-        # Continuity rows.
-        if g.pair_a.size:
-            scales = jnp.asarray(g.model.scales)
-            sig = w["continuity"] * scales
-            e = d.pair_end_piece
-            act = w["active"][e][:, None]
-            r_c = jnp.where(act, (x_end[e] - X0[d.pair_b]) / sig[None, :], 0.0)
-            n_q = r_c.shape[0]
-            Jq = [dx_t[e] / sig[None, :, None]]
-            cols_q = [jnp.broadcast_to(jnp.arange(P), (n_q, P))]
-            fe = np.asarray(g.free_el)
-            Jq.append(dx_c[e] / sig[None, :, None])
-            ca = d.col[d.pair_a]
-            cols_q.append(jnp.where(ca >= 0, ca, dummy))
-            # d x0_e / d s_f = scale_e, so d r_c,e / d s_f = -scale_e / sig_e = -1 / continuity.
-            B = np.zeros((g.model.size, F))
-            B[fe, np.arange(F)] = -1.0
-            Jq.append(jnp.broadcast_to(jnp.asarray(B) / w["continuity"], (n_q, g.model.size, F)))
-            cb = d.col[d.pair_b]
-            cols_q.append(jnp.where(cb >= 0, cb, dummy))
-            Jq = jnp.where(act[..., None], jnp.concatenate(Jq, axis=2), 0.0)
-            blocks.append((r_c, Jq, jnp.concatenate(cols_q, axis=1)))
-        return blocks, jnp.all(ok), (yhat, Y, x_end)
-
-    def _linearize(self, z, data, weights):
-        theta, xfs = self._split_z(z)
-        n = self.size + 1
-        A = jnp.zeros((n, n), z.dtype)
-        grad = jnp.zeros(n, z.dtype)
-        rs, oks, aux = [], [], []
-        for gi in range(len(self.groups)):
-            blocks, ok, a = self._group_blocks(gi, theta, xfs[gi], data[gi], weights[gi])
-            oks.append(ok)
-            aux.append(a)
-            for r, J, cols in blocks:
-                Ab = jnp.einsum("nri,nrj->nij", J, J)
-                gb = jnp.einsum("nri,nr->ni", J, r)
-                A = A.at[cols[:, :, None], cols[:, None, :]].add(Ab)
-                grad = grad.at[cols].add(gb)
-                rs.append(r.reshape(-1))
-        r = jnp.concatenate(rs)
-        return r, jnp.all(jnp.stack(oks)), A[:-1, :-1], grad[:-1], aux
-
-    def _jacobian_dense(self, z, data, weights):
-        theta, xfs = self._split_z(z)
-        rows, oks = [], []
-        m0 = 0
-        M = sum(int(np.prod(b)) for b in self._residual_shapes())
-        J = jnp.zeros((M, self.size + 1), z.dtype)
-        for gi in range(len(self.groups)):
-            blocks, ok, _ = self._group_blocks(gi, theta, xfs[gi], data[gi], weights[gi])
-            oks.append(ok)
-            for r, Jb, cols in blocks:
-                nb, mb, cb = Jb.shape
-                row_ids = m0 + jnp.arange(nb * mb).reshape(nb, mb)
-                J = J.at[row_ids[:, :, None], cols[:, None, :]].add(Jb)
-                rows.append(r.reshape(-1))
-                m0 += nb * mb
-        return jnp.concatenate(rows), J[:, :-1], jnp.all(jnp.stack(oks))
-
-    def _residual_shapes(self):
-        out = []
-        for g in self.groups:
-            out.append((g.n_pieces, g.n_rows))
-            if g.pair_a.size:
-                out.append((g.pair_a.size, g.model.size))
-        return out
-
-    def _build_functions(self):
-        self._residual_jit = jax.jit(self._residual)
-        self._linearize_jit = jax.jit(self._linearize)
-        self._jacobian_dense_jit = jax.jit(self._jacobian_dense)
-
-        def cost(z, data, weights):
-            r, ok, _ = self._residual(z, data, weights, checkpoint=self.settings.checkpoint)
-            return 0.5 * jnp.sum(r * r), ok
-
-        self._value_and_grad_jit = jax.jit(jax.value_and_grad(cost, has_aux=True))
-
     # ---- public, numpy in / out --------------------------------------------------------
 
     def residual(self, z, weights):
         """(r (M,), ok, aux): aux per group is (yhat (n_p, R), kept channel values
         (n_p, C, T), end state of every piece (n_p, S))."""
-        r, ok, aux = self._residual_jit(jnp.asarray(z, jnp.float64), self._data, weights)
+        r, ok, aux = _residual_jit(self._layout, jnp.asarray(z, jnp.float64), self._data,
+                                   weights)
         return r, bool(ok), aux
 
     def linearize(self, z, weights):
         """(r, ok, A = J^T J, g = J^T r, aux) at z, all from one forward-mode pass; aux as in
         :meth:`residual`. A fit needs nothing else, so it compiles this function only."""
-        return self._linearize_jit(jnp.asarray(z, jnp.float64), self._data, weights)
+        return _linearize_jit(self._layout, jnp.asarray(z, jnp.float64), self._data, weights)
 
     def jacobian(self, z, weights):
         """(r (M,), J (M, size), ok): the dense Jacobian (for tests and small problems)."""
-        return self._jacobian_dense_jit(jnp.asarray(z, jnp.float64), self._data, weights)
+        return _jacobian_dense_jit(self._layout, jnp.asarray(z, jnp.float64), self._data,
+                                   weights)
 
     def value_and_grad_reverse(self, z, weights):
         """(cost, ok), gradient by reverse mode (checkpointed steps): the alternative to J^T r."""
-        (c, ok), g = self._value_and_grad_jit(jnp.asarray(z, jnp.float64), self._data, weights)
+        (c, ok), g = _value_and_grad_jit(self._layout, jnp.asarray(z, jnp.float64), self._data,
+                                         weights)
         return c, ok, g
 
     def initialise_segments(self) -> None:
@@ -1001,6 +831,222 @@ class FitProblem:
                 log, float(g.src_t[b]), self.settings.initial_window, fb
             )
         return dataclasses.replace(g, x0_base=x0_base)
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiled functions: module-level, everything they read an argument (JAX's cache keys
+# them on the layout's static part and the arrays' shapes).
+
+
+@dataclass(frozen=True)
+class _GroupLayout:
+    """A group's static part as the compiled functions read it (hashable)."""
+
+    model: object  # FreeModel or BenchModel (equal when of the same kind and thrusters)
+    channels: tuple
+    k: int
+    free_el: tuple
+    pairs: bool  # has continuity pairs (multiple shooting)
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["vehicle"],
+                   meta_fields=["params", "groups", "n_params", "size", "dt", "checkpoint",
+                                "stage_loop", "method"])
+@dataclass(frozen=True)
+class _Layout:
+    """A problem as its compiled functions take it, besides z, the arrays and the weights:
+    the starting vehicle (a pytree: its values are traced leaves) and the static part, the
+    free parameters (:class:`~identification.parameters.FreeParameter`, starting values
+    included), the groups' layouts and the settings the simulation reads."""
+
+    vehicle: Vehicle
+    params: tuple
+    groups: tuple  # _GroupLayout per group
+    n_params: int
+    size: int
+    dt: float
+    checkpoint: bool
+    stage_loop: bool
+    method: str
+
+
+def _shapes(problem: FitProblem) -> tuple:
+    """What decides whether two problems share compilations: the layout's static part and
+    the shapes and dtypes of every array (vehicle and group arrays)."""
+    leaves, treedef = jax.tree_util.tree_flatten((problem._layout, problem._data))
+    return treedef, tuple((a.shape, a.dtype) for a in leaves)
+
+
+def _split_z(lay: _Layout, z, data):
+    """(theta, per group its sources' free state entries (n_src, F)) from z."""
+    theta = z[: lay.n_params]
+    zpad = jnp.concatenate([z, jnp.zeros(1, z.dtype)])
+    xfs = []
+    for gl, d in zip(lay.groups, data, strict=True):
+        xf = jnp.where(d.col >= 0, zpad[jnp.where(d.col >= 0, d.col, lay.size)], 0.0)
+        xfs.append(xf.reshape(d.src_free.shape[0], len(gl.free_el)))
+    return theta, xfs
+
+
+def _chain(lay: _Layout, gl: _GroupLayout, theta, xf, d, active, checkpoint: bool = False):
+    """Simulate every piece of a group: (yhat (n_p, R), x_end (n_p, S), ok (n_p,), Y, X0).
+
+    ``active`` (n_p,) bool: pieces whose failure counts (see :meth:`FitProblem.weights`)."""
+    model, k = gl.model, gl.k
+    vehicle = apply_parameters(lay.params, lay.vehicle, theta)
+    scales = jnp.asarray(model.scales)
+    free_el = jnp.asarray(np.asarray(gl.free_el, np.int64), jnp.int32)
+    X0 = d.x0_base
+    if len(gl.free_el):
+        X0 = X0.at[:, free_el].add(d.src_free * scales[free_el][None, :] * xf)
+
+    def body(x_carry, p):
+        x_start = jnp.where(p["reset"], X0[p["src"]], x_carry)
+        xs, status = model.rollout(vehicle, x_start, p["u_full"], p["u_half"], lay.dt, k,
+                                   checkpoint, lay.stage_loop, lay.method)
+        Y = model.channels(vehicle, xs, p["u_full"][::k], gl.channels)  # (C, n_kept)
+        vals = Y[p["row_ch"][:, None], p["row_idx"]]  # (R, 4)
+        yhat = jnp.sum(vals * p["row_w"], axis=1)
+        ok = (status.code == 0) | (status.step > p["valid"]) | ~p["active"]
+        return xs[-1], (yhat, xs[-1], ok, Y)
+
+    per_piece = {key: getattr(d, key) for key in ("reset", "src", "valid", "u_full",
+                                                  "u_half", "row_ch", "row_idx", "row_w")}
+    per_piece["active"] = active
+    _, (yhat, x_end, ok, Y) = jax.lax.scan(body, jnp.zeros(model.size, X0.dtype), per_piece)
+    return yhat, x_end, ok, Y, X0
+
+
+def _group_residual(lay: _Layout, gl: _GroupLayout, theta, xf, d, w, checkpoint=False):
+    yhat, x_end, ok, Y, X0 = _chain(lay, gl, theta, xf, d, w["active"], checkpoint)
+    r_meas = _weighted(yhat - d.row_y, w["rows"])
+    parts = [r_meas.reshape(-1)]
+    if gl.pairs:
+        sig = w["continuity"] * jnp.asarray(gl.model.scales)
+        r_c = (x_end[d.pair_end_piece] - X0[d.pair_b]) / sig[None, :]
+        r_c = jnp.where(w["active"][d.pair_end_piece][:, None], r_c, 0.0)
+        parts.append(r_c.reshape(-1))
+    return jnp.concatenate(parts), jnp.all(ok), (yhat, Y, x_end)
+
+
+def _residual(lay: _Layout, z, data, weights, checkpoint=False):
+    """(r, ok, aux) (:meth:`FitProblem.residual`)."""
+    theta, xfs = _split_z(lay, z, data)
+    rs, oks, aux = [], [], []
+    for gl, xf, d, w in zip(lay.groups, xfs, data, weights, strict=True):
+        r, ok, a = _group_residual(lay, gl, theta, xf, d, w, checkpoint)
+        rs.append(r)
+        oks.append(ok)
+        aux.append(a)
+    return jnp.concatenate(rs), jnp.all(jnp.stack(oks)), aux
+
+
+def _cost(lay: _Layout, z, data, weights):
+    """(1/2 |r|^2, ok), RK4 steps checkpointed as the settings say (reverse mode)."""
+    r, ok, _ = _residual(lay, z, data, weights, checkpoint=lay.checkpoint)
+    return 0.5 * jnp.sum(r * r), ok
+
+
+def _group_jacobians(lay: _Layout, gl: _GroupLayout, theta, xf, d, w):
+    """Forward-mode derivatives of a group's outputs: ((dyhat/dtheta, dyhat/dc), (dx_end/dtheta,
+    dx_end/dc)), (yhat, x_end, ok, X0, Y), c the compressed state directions (F,)."""
+    F = len(gl.free_el)
+
+    def outputs(th, c):
+        xf_c = xf + c[None, :] * d.src_free if F else xf
+        yhat, x_end, ok, Y, X0 = _chain(lay, gl, th, xf_c, d, w["active"])
+        return (yhat, x_end), (yhat, x_end, ok, X0, Y)
+
+    if F:
+        return jax.jacfwd(outputs, argnums=(0, 1), has_aux=True)(theta, jnp.zeros(F, theta.dtype))
+    (dy_t, dx_t), out = jax.jacfwd(lambda th: outputs(th, jnp.zeros(0, theta.dtype)),
+                                   has_aux=True)(theta)
+    return ((dy_t, None), (dx_t, None)), out
+
+
+def _group_blocks(lay: _Layout, gl: _GroupLayout, theta, xf, d, w):
+    """Local Jacobian blocks of a group: list of (rows r (n, m), J (n, m, c), cols (n, c))."""
+    F, P = len(gl.free_el), lay.n_params
+    ((dy_t, dy_c), (dx_t, dx_c)), (yhat, x_end, ok, X0, Y) = _group_jacobians(
+        lay, gl, theta, xf, d, w)
+    dummy = lay.size  # an extra column, dropped at the end
+    blocks = []
+    # Measurement rows: columns theta + this piece's source's free entries.
+    r_meas = _weighted(yhat - d.row_y, w["rows"])
+    n_p = r_meas.shape[0]
+    Jm = _weighted(dy_t, w["rows"][..., None])  # (n_p, R, P)
+    cols = jnp.broadcast_to(jnp.arange(P), (n_p, P))
+    if F:
+        Jm = jnp.concatenate([Jm, _weighted(dy_c, w["rows"][..., None])], axis=2)
+        c_src = d.col[d.src]
+        cols = jnp.concatenate([cols, jnp.where(c_src >= 0, c_src, dummy)], axis=1)
+    blocks.append((r_meas, Jm, cols))
+    # Continuity rows.
+    if gl.pairs:
+        S = gl.model.size
+        sig = w["continuity"] * jnp.asarray(gl.model.scales)
+        e = d.pair_end_piece
+        act = w["active"][e][:, None]
+        r_c = jnp.where(act, (x_end[e] - X0[d.pair_b]) / sig[None, :], 0.0)
+        n_q = r_c.shape[0]
+        Jq = [dx_t[e] / sig[None, :, None], dx_c[e] / sig[None, :, None]]
+        ca, cb = d.col[d.pair_a], d.col[d.pair_b]
+        cols_q = [jnp.broadcast_to(jnp.arange(P), (n_q, P)), jnp.where(ca >= 0, ca, dummy)]
+        # d x0_e / d s_f = scale_e, so d r_c,e / d s_f = -scale_e / sig_e = -1 / continuity.
+        B = np.zeros((S, F))
+        B[np.asarray(gl.free_el), np.arange(F)] = -1.0
+        Jq.append(jnp.broadcast_to(jnp.asarray(B) / w["continuity"], (n_q, S, F)))
+        cols_q.append(jnp.where(cb >= 0, cb, dummy))
+        Jq = jnp.where(act[..., None], jnp.concatenate(Jq, axis=2), 0.0)
+        blocks.append((r_c, Jq, jnp.concatenate(cols_q, axis=1)))
+    return blocks, jnp.all(ok), (yhat, Y, x_end)
+
+
+def _linearize(lay: _Layout, z, data, weights):
+    """(r, ok, A, g, aux) (:meth:`FitProblem.linearize`)."""
+    theta, xfs = _split_z(lay, z, data)
+    n = lay.size + 1
+    A = jnp.zeros((n, n), z.dtype)
+    grad = jnp.zeros(n, z.dtype)
+    rs, oks, aux = [], [], []
+    for gl, xf, d, w in zip(lay.groups, xfs, data, weights, strict=True):
+        blocks, ok, a = _group_blocks(lay, gl, theta, xf, d, w)
+        oks.append(ok)
+        aux.append(a)
+        for r, J, cols in blocks:
+            Ab = jnp.einsum("nri,nrj->nij", J, J)
+            gb = jnp.einsum("nri,nr->ni", J, r)
+            A = A.at[cols[:, :, None], cols[:, None, :]].add(Ab)
+            grad = grad.at[cols].add(gb)
+            rs.append(r.reshape(-1))
+    r = jnp.concatenate(rs)
+    return r, jnp.all(jnp.stack(oks)), A[:-1, :-1], grad[:-1], aux
+
+
+def _jacobian_dense(lay: _Layout, z, data, weights):
+    """(r, J, ok) (:meth:`FitProblem.jacobian`)."""
+    theta, xfs = _split_z(lay, z, data)
+    rows, oks = [], []
+    m0 = 0
+    M = sum(d.row_ch.size + (d.pair_a.shape[0] * gl.model.size if gl.pairs else 0)
+            for gl, d in zip(lay.groups, data, strict=True))
+    J = jnp.zeros((M, lay.size + 1), z.dtype)
+    for gl, xf, d, w in zip(lay.groups, xfs, data, weights, strict=True):
+        blocks, ok, _ = _group_blocks(lay, gl, theta, xf, d, w)
+        oks.append(ok)
+        for r, Jb, cols in blocks:
+            nb, mb, cb = Jb.shape
+            row_ids = m0 + jnp.arange(nb * mb).reshape(nb, mb)
+            J = J.at[row_ids[:, :, None], cols[:, None, :]].add(Jb)
+            rows.append(r.reshape(-1))
+            m0 += nb * mb
+    return jnp.concatenate(rows), J[:, :-1], jnp.all(jnp.stack(oks))
+
+
+_residual_jit = jax.jit(_residual)
+_linearize_jit = jax.jit(_linearize)
+_jacobian_dense_jit = jax.jit(_jacobian_dense)
+_value_and_grad_jit = jax.jit(jax.value_and_grad(_cost, argnums=1, has_aux=True))
 
 
 def _state_columns(groups: list, P: int):

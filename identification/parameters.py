@@ -39,7 +39,8 @@ import numpy as np
 
 from auvjax.vehicle import Vehicle, VehicleError, expand_paths, get_value, set_values
 
-__all__ = ["FreeParameter", "ParameterSpace", "TRANSFORMS", "default_transform"]
+__all__ = ["FreeParameter", "ParameterSpace", "TRANSFORMS", "apply_parameters",
+           "default_transform"]
 
 TRANSFORMS = ("log", "softplus", "upper", "bounded", "linear")
 _SOFTPLUS_SHIFT = math.log(math.e - 1.0)  # softplus(a) = 1
@@ -284,7 +285,7 @@ class ParameterSpace:
 
     def values(self, theta) -> jax.Array:
         """Physical values p(theta), shape (n,) (traceable)."""
-        return jnp.stack([p.value(theta[i]) for i, p in enumerate(self.params)])
+        return _values(self.params, theta)
 
     def derivatives(self, theta) -> np.ndarray:
         """dp/dtheta per entry, shape (n,) (for the delta method)."""
@@ -303,7 +304,16 @@ class ParameterSpace:
 
     def apply(self, vehicle: Vehicle, theta) -> Vehicle:
         """``vehicle`` with every free path set from theta (traceable; works under jit/grad)."""
-        vals = self.values(theta)
-        return set_values(
-            vehicle, {q: vals[i] for i, p in enumerate(self.params) for q in p.paths}
-        )
+        return apply_parameters(self.params, vehicle, theta)
+
+
+def _values(params, theta) -> jax.Array:
+    return jnp.stack([p.value(theta[i]) for i, p in enumerate(params)])
+
+
+def apply_parameters(params: tuple, vehicle: Vehicle, theta) -> Vehicle:
+    """``vehicle`` with every path of ``params`` (:attr:`ParameterSpace.params`, hashable)
+    set from theta: :meth:`ParameterSpace.apply` for code that holds only the parameters
+    (a compiled function's static layout). Traceable."""
+    vals = _values(params, theta)
+    return set_values(vehicle, {q: vals[i] for i, p in enumerate(params) for q in p.paths})
