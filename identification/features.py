@@ -47,6 +47,7 @@ before anything is compiled.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import time
@@ -63,7 +64,7 @@ from auvjax.integrate import OK, Trajectory, prepare_scenario, rollout
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle, VehicleError, expand_paths, get_value, set_values
 from identification.optimize import OptimizeResult, levenberg_marquardt
-from identification.parameters import ParameterSpace
+from identification.parameters import ParameterSpace, apply_parameters
 from identification.statistics import ParameterEstimate, correlation, covariance, judge
 
 __all__ = [
@@ -171,11 +172,11 @@ def parse_feature(spec: str | Callable, t: np.ndarray, channel_names: Sequence[s
         FeatureError: an unknown metric, statistic or channel, or an empty window.
     """
     if callable(spec):
-        return spec
+        return _Custom(spec)
     if not isinstance(spec, str):
         raise FeatureError(f"{where}: expected a feature name or a callable, got {spec!r}")
     if spec in metrics.METRICS:
-        return lambda traj, vehicle: metrics.compute(traj.t, traj.x, traj.volts, vehicle)[spec]
+        return _Metric(spec)
     m = _SPEC.fullmatch(spec.strip())
     if not m:
         raise FeatureError(
@@ -193,40 +194,70 @@ def parse_feature(spec: str | Callable, t: np.ndarray, channel_names: Sequence[s
             window = (float(m.group("t0")), float(m.group("t1")))
         except ValueError:
             raise FeatureError(f"{where}: window in {spec!r} is not T0:T1 in seconds") from None
-    idx = _windowed(np.asarray(t), window, f"{where} {spec!r}")
-    reduce = {
-        "final": lambda y: y[-1],
-        "initial": lambda y: y[0],
-        "max": jnp.max,
-        "min": jnp.min,
-        "mean": jnp.mean,
-        "maxabs": lambda y: jnp.max(jnp.abs(y)),
-    }[stat]
+    idx = _windowed(np.asarray(t), window, f"{where} {spec!r}")  # consecutive samples
+    return _Statistic(stat, chan, int(idx[0]), int(idx[-1]) + 1)
 
-    def feature(traj, vehicle):
-        y = postprocess.channels(vehicle, traj.x, traj.volts, [chan])[chan]
-        return reduce(y[idx])
 
-    return feature
+_REDUCE = {
+    "final": lambda y: y[-1],
+    "initial": lambda y: y[0],
+    "max": jnp.max,
+    "min": jnp.min,
+    "mean": jnp.mean,
+    "maxabs": lambda y: jnp.max(jnp.abs(y)),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class _Custom:
+    """A user's feature function, equal to another only when it is the same function."""
+
+    fn: Callable
+
+    def __call__(self, traj, vehicle):
+        return self.fn(traj, vehicle)
+
+    def __eq__(self, other):
+        return isinstance(other, _Custom) and other.fn is self.fn
+
+    def __hash__(self):
+        return id(self.fn)
+
+
+@dataclass(frozen=True)
+class _Metric:
+    """A metric of :data:`auvjax.metrics.METRICS` as a feature (equal by name)."""
+
+    name: str
+
+    def __call__(self, traj, vehicle):
+        return metrics.compute(traj.t, traj.x, traj.volts, vehicle)[self.name]
+
+
+@dataclass(frozen=True)
+class _Statistic:
+    """``STAT:CHANNEL`` over the run's samples start to stop - 1 (equal by value)."""
+
+    stat: str
+    channel: str
+    start: int
+    stop: int
+
+    def __call__(self, traj, vehicle):
+        y = postprocess.channels(vehicle, traj.x, traj.volts, [self.channel])[self.channel]
+        return _REDUCE[self.stat](y[self.start:self.stop])
 
 
 def _feature_label(spec) -> str:
     return spec if isinstance(spec, str) else getattr(spec, "__name__", "custom")
 
 
-def _signature(vehicle, space, runs, targets, links) -> tuple:
-    veh = tuple(np.asarray(a, np.float64).tobytes() for a in jax.tree_util.tree_leaves(vehicle))
-    prm = tuple((p.name, p.paths, p.initial, p.transform, p.lower, p.upper, p.scale)
-                for p in space.params)
-    rns = tuple((r.name, repr(r.scenario), tuple(sorted(r.overrides.items()))) for r in runs)
-    tgs = tuple((t.name, t.run, t.feature if isinstance(t.feature, str) else id(t.feature))
-                for t in targets)
-    lks = tuple(sorted((d, (sp, float(f))) for d, (sp, f) in (links or {}).items()))
-    return veh, prm, rns, tgs, lks
-
-
 class FeatureProblem:
     """Feature targets over a parameter space; the features and their Jacobian compiled once.
+
+    The compiled functions are module-level: they take the vehicle (traced leaves), the runs'
+    arrays, and static the free parameters, links, runs' grids and overrides and the parsed
+    features, so JAX's cache compiles them once for every problem of the same layout.
 
     Args:
         vehicle: the starting vehicle (float64); everything not free keeps its value.
@@ -285,7 +316,7 @@ class FeatureProblem:
                     raise FeatureError(f"run {run.name!r}: override {p} = {v!r} is not finite")
             prep = prepare_scenario(self.vehicle, sc, evaluate="eager")
             self._plans.append(dict(
-                run=run, k=prep.k, dt=float(prep.dt), t=prep.t_out,
+                run=run, k=prep.k, dt=float(prep.dt), t=prep.t_out, n_out=prep.n_out,
                 x0=prep.x0, v_full=prep.v_full, v_half=prep.v_half,
                 overrides={p: float(v) for p, v in run.overrides.items()}, features=[],
             ))
@@ -308,56 +339,103 @@ class FeatureProblem:
         self.channel_names = channel_names
         self.y = np.array([float(t.value) for t in self.targets])
         self.tol = np.array([float(t.tolerance) for t in self.targets])
-        self._features_jit = jax.jit(self._features)
-        self._linearize_jit = jax.jit(self._linearize)
-
-    def signature(self) -> tuple:
-        """Everything the compiled functions depend on besides theta."""
-        return _signature(self.vehicle, self.space, self.runs, self.targets, self.links)
-
-    # ---- traced ----------------------------------------------------------------------------
+        self._layout = _FeatureLayout(
+            vehicle=self.vehicle, params=space.params, links=tuple(self.links.items()),
+            order=tuple(self._order),
+            plans=tuple(_Plan(p["x0"], p["v_full"], p["v_half"], p["k"], p["dt"], p["n_out"],
+                              tuple(p["overrides"].items()), tuple(p["features"]))
+                        for p in self._plans))
 
     def vehicle_at(self, theta, overrides: Mapping[str, float] | None = None) -> Vehicle:
         """The vehicle at theta: free values, then links, then a run's overrides (traceable)."""
-        veh = self.space.apply(self.vehicle, theta)
-        if self.links:
-            veh = set_values(veh, {d: f * get_value(veh, s) for d, (s, f) in self.links.items()})
-        if overrides:
-            veh = set_values(veh, overrides)
-        return veh
-
-    def _features(self, theta):
-        per_plan, oks = [], []
-        for plan in self._plans:
-            veh = self.vehicle_at(theta, plan["overrides"])
-            xs, status = rollout(veh, plan["x0"], plan["v_full"], plan["v_half"], plan["dt"],
-                                 plan["k"])
-            traj = Trajectory(plan["t"], xs, plan["v_full"][:: plan["k"]])
-            per_plan.append([jnp.asarray(fn(traj, veh), jnp.float64) for fn in plan["features"]])
-            oks.append(status.code == OK)
-        f = jnp.stack([per_plan[p][j] for p, j in self._order])
-        return f, jnp.all(jnp.stack(oks))
-
-    def _linearize(self, theta):
-        J, (f, ok) = jax.jacfwd(lambda th: (lambda out: (out[0], out))(self._features(th)),
-                                has_aux=True)(theta)
-        return f, ok, J
+        return _vehicle_at(self._layout, theta, tuple((overrides or {}).items()))
 
     # ---- public, numpy in / out -----------------------------------------------------------
 
     def features(self, theta) -> tuple[np.ndarray, bool]:
         """(feature values (M,), every run finished) at theta."""
-        f, ok = self._features_jit(jnp.asarray(theta, jnp.float64))
+        f, ok = _features_jit(self._layout, jnp.asarray(theta, jnp.float64))
         return np.asarray(f), bool(ok)
 
     def linearize(self, theta) -> tuple[np.ndarray, bool, np.ndarray]:
         """(features f (M,), ok, df/dtheta (M, P)) from one forward-mode pass."""
-        f, ok, J = self._linearize_jit(jnp.asarray(theta, jnp.float64))
+        f, ok, J = _linearize_jit(self._layout, jnp.asarray(theta, jnp.float64))
         return np.asarray(f), bool(ok), np.asarray(J)
 
     def residuals(self, f: np.ndarray) -> np.ndarray:
         """(f - y) / tol."""
         return (np.asarray(f) - self.y) / self.tol
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["x0", "v_full", "v_half"],
+                   meta_fields=["k", "dt", "n_out", "overrides", "features"])
+@dataclass(frozen=True)
+class _Plan:
+    """One run as the compiled functions take it: its arrays traced, the rest static."""
+
+    x0: jax.Array
+    v_full: jax.Array
+    v_half: jax.Array
+    k: int
+    dt: float
+    n_out: int
+    overrides: tuple  # ((path, value), ...)
+    features: tuple  # parsed features (equal by value; a callable by identity)
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["vehicle", "plans"],
+                   meta_fields=["params", "links", "order"])
+@dataclass(frozen=True)
+class _FeatureLayout:
+    """A problem as its compiled functions take it: the starting vehicle (traced leaves), the
+    runs, and static the free parameters (starting values included), links and the target
+    order ((run, feature) per target). JAX's cache is keyed on it."""
+
+    vehicle: Vehicle
+    plans: tuple
+    params: tuple
+    links: tuple  # ((dependent path, (source path, factor)), ...)
+    order: tuple
+
+
+def _shapes(problem: FeatureProblem) -> tuple:
+    """What decides whether two problems share compilations: the layout's static part and
+    every array's shape and dtype."""
+    leaves, treedef = jax.tree_util.tree_flatten(problem._layout)
+    return treedef, tuple((a.shape, a.dtype) for a in leaves)
+
+
+def _vehicle_at(lay: _FeatureLayout, theta, overrides: tuple = ()) -> Vehicle:
+    veh = apply_parameters(lay.params, lay.vehicle, theta)
+    if lay.links:
+        veh = set_values(veh, {d: f * get_value(veh, s) for d, (s, f) in lay.links})
+    if overrides:
+        veh = set_values(veh, dict(overrides))
+    return veh
+
+
+def _features(lay: _FeatureLayout, theta):
+    """(features (M,), every run finished) (:meth:`FeatureProblem.features`)."""
+    per_plan, oks = [], []
+    for plan in lay.plans:
+        veh = _vehicle_at(lay, theta, plan.overrides)
+        xs, status = rollout(veh, plan.x0, plan.v_full, plan.v_half, plan.dt, plan.k)
+        t = jnp.arange(plan.n_out + 1, dtype=plan.x0.dtype) * (plan.k * plan.dt)  # the t_out
+        traj = Trajectory(t, xs, plan.v_full[:: plan.k])
+        per_plan.append([jnp.asarray(fn(traj, veh), jnp.float64) for fn in plan.features])
+        oks.append(status.code == OK)
+    f = jnp.stack([per_plan[p][j] for p, j in lay.order])
+    return f, jnp.all(jnp.stack(oks))
+
+
+def _linearize(lay: _FeatureLayout, theta):
+    J, (f, ok) = jax.jacfwd(lambda th: (lambda out: (out[0], out))(_features(lay, th)),
+                            has_aux=True)(theta)
+    return f, ok, J
+
+
+_features_jit = jax.jit(_features)
+_linearize_jit = jax.jit(_linearize)
 
 
 @dataclass
@@ -474,9 +552,10 @@ def fit_features(
         rse_threshold: relative standard error above which a value counts as not identifiable
             (default 10%: the targets themselves are known to about 10%).
         corr_threshold: |correlation| above which both values count as not identifiable.
-        reuse: a :class:`FeatureProblem` of an earlier fit with the same vehicle, runs,
-            targets, parameter space and links, whose compiled functions to reuse (e.g. to
-            refit with another choice of ``fitted``).
+        reuse: a :class:`FeatureProblem` of an earlier fit with the same runs, targets,
+            parameter space (starting values included) and links, whose compilations this
+            fit shares (e.g. to refit with another choice of ``fitted``); checked, else
+            :class:`FeatureError`.
         progress: receives lines of progress text (None: silent).
 
     Returns:
@@ -523,13 +602,12 @@ def fit_features(
 
 
 def _problem_for(vehicle, runs, targets, space, links, reuse) -> FeatureProblem:
-    """A new :class:`FeatureProblem`, or ``reuse`` after checking it was built for these."""
-    if reuse is None:
-        return FeatureProblem(vehicle, runs, targets, space, links)
-    if _signature(vehicle, space, runs, targets, links) != reuse.signature():
+    """A new :class:`FeatureProblem`, checked to share ``reuse``'s compilations if given."""
+    problem = FeatureProblem(vehicle, runs, targets, space, links)
+    if reuse is not None and _shapes(problem) != _shapes(reuse):
         raise FeatureError("reuse: the problem was built for another vehicle, runs, "
                            "targets, parameter space or links")
-    return reuse
+    return problem
 
 
 def _fitted_mask(names: Sequence[str], fitted: Sequence[str] | None) -> np.ndarray:
