@@ -65,6 +65,7 @@ from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle, VehicleError, expand_paths, get_value, set_values
 from identification.optimize import OptimizeResult, levenberg_marquardt
 from identification.parameters import ParameterSpace, apply_parameters
+from identification.static import Static
 from identification.statistics import ParameterEstimate, correlation, covariance, judge
 
 __all__ = [
@@ -255,9 +256,9 @@ def _feature_label(spec) -> str:
 class FeatureProblem:
     """Feature targets over a parameter space; the features and their Jacobian compiled once.
 
-    The compiled functions are module-level: they take the vehicle (traced leaves), the runs'
-    arrays, and static the free parameters, links, runs' grids and overrides and the parsed
-    features, so JAX's cache compiles them once for every problem of the same layout.
+    The compiled functions are module-level: they take the runs' arrays, and static (compared
+    by value) the vehicle, the free parameters, links, runs' grids and overrides and the
+    parsed features, so JAX's cache compiles them once for every problem of the same layout.
 
     Args:
         vehicle: the starting vehicle (float64); everything not free keeps its value.
@@ -340,7 +341,7 @@ class FeatureProblem:
         self.y = np.array([float(t.value) for t in self.targets])
         self.tol = np.array([float(t.tolerance) for t in self.targets])
         self._layout = _FeatureLayout(
-            vehicle=self.vehicle, params=space.params, links=tuple(self.links.items()),
+            vehicle=Static(self.vehicle), params=space.params, links=tuple(self.links.items()),
             order=tuple(self._order),
             plans=tuple(_Plan(p["x0"], p["v_full"], p["v_half"], p["k"], p["dt"], p["n_out"],
                               tuple(p["overrides"].items()), tuple(p["features"]))
@@ -383,15 +384,16 @@ class _Plan:
     features: tuple  # parsed features (equal by value; a callable by identity)
 
 
-@functools.partial(jax.tree_util.register_dataclass, data_fields=["vehicle", "plans"],
-                   meta_fields=["params", "links", "order"])
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["plans"],
+                   meta_fields=["vehicle", "params", "links", "order"])
 @dataclass(frozen=True)
 class _FeatureLayout:
-    """A problem as its compiled functions take it: the starting vehicle (traced leaves), the
-    runs, and static the free parameters (starting values included), links and the target
-    order ((run, feature) per target). JAX's cache is keyed on it."""
+    """A problem as its compiled functions take it: the runs, and static the starting
+    vehicle (:class:`~identification.static.Static`: compared by value, its values constants
+    of the program), the free parameters (starting values included), the links and the
+    target order ((run, feature) per target). JAX's cache is keyed on it."""
 
-    vehicle: Vehicle
+    vehicle: Static
     plans: tuple
     params: tuple
     links: tuple  # ((dependent path, (source path, factor)), ...)
@@ -406,7 +408,7 @@ def _shapes(problem: FeatureProblem) -> tuple:
 
 
 def _vehicle_at(lay: _FeatureLayout, theta, overrides: tuple = ()) -> Vehicle:
-    veh = apply_parameters(lay.params, lay.vehicle, theta)
+    veh = apply_parameters(lay.params, lay.vehicle.tree, theta)
     if lay.links:
         veh = set_values(veh, {d: f * get_value(veh, s) for d, (s, f) in lay.links})
     if overrides:
@@ -552,10 +554,9 @@ def fit_features(
         rse_threshold: relative standard error above which a value counts as not identifiable
             (default 10%: the targets themselves are known to about 10%).
         corr_threshold: |correlation| above which both values count as not identifiable.
-        reuse: a :class:`FeatureProblem` of an earlier fit with the same runs, targets,
-            parameter space (starting values included) and links, whose compilations this
-            fit shares (e.g. to refit with another choice of ``fitted``); checked, else
-            :class:`FeatureError`.
+        reuse: a :class:`FeatureProblem` of an earlier fit with the same vehicle, runs,
+            targets, parameter space and links, whose compilations this fit shares (e.g. to
+            refit with another choice of ``fitted``); checked, else :class:`FeatureError`.
         progress: receives lines of progress text (None: silent).
 
     Returns:

@@ -54,6 +54,7 @@ from auvjax.errors import UserError
 from auvjax.vehicle import Vehicle
 from identification.logs import Log, measured_channels
 from identification.parameters import ParameterSpace, apply_parameters
+from identification.static import Static
 
 __all__ = [
     "Settings",
@@ -653,15 +654,14 @@ class FitProblem:
     :attr:`state_entries`). Weights (1/sigma per row) are an argument, so re-estimating the
     noise does not recompile.
 
-    The compiled functions are module-level: they take the problem's layout (the vehicle as
-    traced leaves; the free parameters, the groups' static parts and the settings they read
-    as static data) and its arrays, so JAX's cache compiles them once for every problem of
-    the same layout and array shapes.
+    The compiled functions are module-level: they take the problem's layout (the vehicle, the
+    free parameters, the groups' static parts and the settings they read, all static data
+    compared by value) and its arrays, so JAX's cache compiles them once for every problem
+    of the same layout and array shapes.
 
-    ``compile_from``: another problem this one promises to share those compilations with; the
-    logs may differ only in their measured values and initial states (same channels, sample
-    times and gaps, same free parameters and starting values, settings and vehicle layout;
-    the vehicle's other values may differ), else :class:`FitSetupError`.
+    ``compile_from``: another problem this one is to share those compilations with; the logs
+    may differ only in their measured values and initial states (same channels, sample times
+    and gaps, same vehicle, free parameters and settings), else :class:`FitSetupError`.
     """
 
     def __init__(self, vehicle: Vehicle, logs: list[Log], space: ParameterSpace, settings: Settings,
@@ -698,7 +698,7 @@ class FitProblem:
                                     key=lambda c: _channel_order(c))
         self._data = [g.data() for g in self.groups]
         self._layout = _Layout(
-            vehicle=self.vehicle, params=space.params,
+            vehicle=Static(self.vehicle), params=space.params,
             groups=tuple(_GroupLayout(g.model, tuple(g.channels), g.k, g.free_el,
                                       bool(g.pair_a.size)) for g in self.groups),
             n_params=space.n, size=self.size, dt=float(settings.dt),
@@ -835,7 +835,7 @@ class FitProblem:
 
 # ---------------------------------------------------------------------------------------------
 # The compiled functions: module-level, everything they read an argument (JAX's cache keys
-# them on the layout's static part and the arrays' shapes).
+# them on the static layout and the arrays' shapes).
 
 
 @dataclass(frozen=True)
@@ -849,17 +849,15 @@ class _GroupLayout:
     pairs: bool  # has continuity pairs (multiple shooting)
 
 
-@functools.partial(jax.tree_util.register_dataclass, data_fields=["vehicle"],
-                   meta_fields=["params", "groups", "n_params", "size", "dt", "checkpoint",
-                                "stage_loop", "method"])
 @dataclass(frozen=True)
 class _Layout:
-    """A problem as its compiled functions take it, besides z, the arrays and the weights:
-    the starting vehicle (a pytree: its values are traced leaves) and the static part, the
-    free parameters (:class:`~identification.parameters.FreeParameter`, starting values
-    included), the groups' layouts and the settings the simulation reads."""
+    """A problem as its compiled functions take it (their static argument), besides z, the
+    arrays and the weights: the starting vehicle (:class:`~identification.static.Static`:
+    compared by value, its values constants of the program), the free parameters
+    (:class:`~identification.parameters.FreeParameter`, starting values included), the
+    groups' layouts and the settings the simulation reads."""
 
-    vehicle: Vehicle
+    vehicle: Static
     params: tuple
     groups: tuple  # _GroupLayout per group
     n_params: int
@@ -871,10 +869,10 @@ class _Layout:
 
 
 def _shapes(problem: FitProblem) -> tuple:
-    """What decides whether two problems share compilations: the layout's static part and
-    the shapes and dtypes of every array (vehicle and group arrays)."""
-    leaves, treedef = jax.tree_util.tree_flatten((problem._layout, problem._data))
-    return treedef, tuple((a.shape, a.dtype) for a in leaves)
+    """What decides whether two problems share compilations: the layout and the shapes and
+    dtypes of the group arrays."""
+    leaves, treedef = jax.tree_util.tree_flatten(problem._data)
+    return problem._layout, treedef, tuple((a.shape, a.dtype) for a in leaves)
 
 
 def _split_z(lay: _Layout, z, data):
@@ -893,7 +891,7 @@ def _chain(lay: _Layout, gl: _GroupLayout, theta, xf, d, active, checkpoint: boo
 
     ``active`` (n_p,) bool: pieces whose failure counts (see :meth:`FitProblem.weights`)."""
     model, k = gl.model, gl.k
-    vehicle = apply_parameters(lay.params, lay.vehicle, theta)
+    vehicle = apply_parameters(lay.params, lay.vehicle.tree, theta)
     scales = jnp.asarray(model.scales)
     free_el = jnp.asarray(np.asarray(gl.free_el, np.int64), jnp.int32)
     X0 = d.x0_base
@@ -1043,10 +1041,11 @@ def _jacobian_dense(lay: _Layout, z, data, weights):
     return jnp.concatenate(rows), J[:, :-1], jnp.all(jnp.stack(oks))
 
 
-_residual_jit = jax.jit(_residual)
-_linearize_jit = jax.jit(_linearize)
-_jacobian_dense_jit = jax.jit(_jacobian_dense)
-_value_and_grad_jit = jax.jit(jax.value_and_grad(_cost, argnums=1, has_aux=True))
+_residual_jit = jax.jit(_residual, static_argnums=0)
+_linearize_jit = jax.jit(_linearize, static_argnums=0)
+_jacobian_dense_jit = jax.jit(_jacobian_dense, static_argnums=0)
+_value_and_grad_jit = jax.jit(jax.value_and_grad(_cost, argnums=1, has_aux=True),
+                              static_argnums=0)
 
 
 def _state_columns(groups: list, P: int):
