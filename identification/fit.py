@@ -450,8 +450,9 @@ def fit(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
         continuation: use the horizon continuation (stage 1) before the whole logs.
         global_starts: random starts of the global stage (0: no global stage).
         seed: of the global stage's draws.
-        reuse: a problem (``result.problem`` of an earlier fit) whose compiled functions to
-            reuse: logs of the same layout with other measured values, same everything else.
+        reuse: a problem (``result.problem`` of an earlier fit) whose compilations to share:
+            logs of the same layout with other measured values, same everything else
+            (checked, else :class:`~.objective.FitSetupError`).
         progress: receives lines of progress text (None: silent).
 
     Returns:
