@@ -36,6 +36,7 @@ from identification.statistics import ParameterEstimate, correlation, covariance
 
 __all__ = [
     "fit",
+    "compile_ahead",
     "FitResult",
     "ParameterEstimate",
     "StateEstimate",
@@ -483,6 +484,38 @@ def fit(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
     return _fit_result(vehicle, problem, z, stats, verdicts, rounds, noise_est, t_start,
                        optimizer=optimizer, compile_time_s=compile_time, notes=notes,
                        rse_threshold=rse_threshold, corr_threshold=corr_threshold)
+
+
+def compile_ahead(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
+                  bounds: Mapping[str, tuple] | None = None,
+                  transforms: Mapping[str, str] | None = None,
+                  noise: Mapping[str, float] | None = None,
+                  settings: Settings | None = None):
+    """Start compiling, in a thread, the linearisation that :func:`fit` with these arguments
+    will run (its one compiled program: every evaluation is a linearisation); returns the
+    (started, daemon) thread.
+
+    It is a module-level jit keyed by the problem's layout, so a later fit of the same
+    layout finds it compiled (join the thread first, or the two compile side by side).
+    ``auvjax fit --dt auto`` runs it for the step it will most likely choose while it
+    probes the logs. A problem that cannot be built or simulated here is left to the fit,
+    which reports it.
+    """
+    import threading
+
+    def work():
+        try:
+            space = ParameterSpace(vehicle, free, tie=tie, bounds=bounds, transforms=transforms)
+            problem = FitProblem(vehicle, list(logs), space, settings or Settings())
+            weights = problem.weights(_initial_noise(problem, logs, noise).sigma)
+            z = problem.z0()
+            problem.linearize(z, weights)[0].block_until_ready()
+        except Exception:  # noqa: BLE001  the fit itself raises it, with its context
+            pass
+
+    thread = threading.Thread(target=work, daemon=True)
+    thread.start()
+    return thread
 
 
 def _check_choices(optimizer: str, gradient: str) -> None:

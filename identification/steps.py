@@ -21,7 +21,7 @@ from auvjax import stepsize
 from auvjax.inputs import VoltageProfile
 from identification.logs import Log
 
-__all__ = ["BENCH_DT", "IMEX_GAIN", "choose_fit_step", "sample_interval"]
+__all__ = ["BENCH_DT", "IMEX_GAIN", "choose_fit_step", "first_candidate", "sample_interval"]
 
 BENCH_DT = 2e-3  # [s] fixed step when any log is a bench log
 IMEX_GAIN = 4.0  # IMEX's step over RK4's that pays for its cost per step in a fit
@@ -38,14 +38,28 @@ def sample_interval(logs: list[Log], resolution: float = 1e-6) -> float:
     return g * resolution if g else 0.02
 
 
+def probe_interval(logs: list[Log]) -> float:
+    """The interval the candidates divide: the logs' common sample interval, or 20 ms when
+    it is below 5 ms or above the largest step."""
+    g = sample_interval(logs)
+    return g if 5e-3 <= g <= stepsize.DT_MAX else 0.02
+
+
+def first_candidate(logs: list[Log]) -> float | None:
+    """The first (largest) step :func:`choose_fit_step` tries, the one it takes whenever RK4
+    is accurate and stable there; None for bench logs (a fixed step, no choice)."""
+    if any(log.mode != "free" for log in logs):
+        return None
+    return stepsize.ladder(probe_interval(logs))[0]
+
+
 def choose_fit_step(vehicle, logs: list[Log], tol=stepsize.DEFAULT_TOL, say=None):
     """(dt, method, StepChoice or None) for a fit of ``logs`` from ``vehicle``'s values."""
     if any(log.mode != "free" for log in logs):
         if say:
             say(f"dt auto: bench-mode logs present, fixed step {BENCH_DT:g} s (RK4)")
         return BENCH_DT, "rk4", None
-    g = sample_interval(logs)
-    interval = g if 5e-3 <= g <= stepsize.DT_MAX else 0.02
+    interval = probe_interval(logs)
     n = vehicle.n_thrusters
     names = st.names(n)
     profiles, x0s = [], []

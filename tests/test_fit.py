@@ -125,6 +125,24 @@ def test_noise_free_fit_recovers_to_1e4(noisy_free, truth, auviking):
 
 
 @pytest.mark.slow
+def test_compile_ahead_builds_the_fits_own_programs(noisy_free, auviking):
+    """compile_ahead (``fit --dt auto`` runs it while it probes) makes the layout the fit
+    makes: after the fit, it finds the fit's one program (the linearisation) in JAX's cache
+    and compiles nothing; at another step it compiles a program of its own."""
+    from identification import objective
+    from identification.fit import compile_ahead
+
+    res, _ = noisy_free
+    logs = [lg for lg in res.problem.logs]
+    before = objective._linearize_jit._cache_size()
+    compile_ahead(auviking, logs, FREE, settings=res.settings).join()
+    assert objective._linearize_jit._cache_size() == before
+    other = Settings(dt=2 * DT_FREE, piece=2.0, free_initial=("body",))
+    compile_ahead(auviking, logs, FREE, settings=other).join()
+    assert objective._linearize_jit._cache_size() == before + 1
+
+
+@pytest.mark.slow
 def test_start_fifty_percent_off_converges(noisy_free, truth, auviking):
     res, _ = noisy_free
     start = {e.name: (1.5 if i % 2 else 0.5) * e.value for i, e in enumerate(res.estimates)}

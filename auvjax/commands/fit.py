@@ -326,6 +326,7 @@ def choose_step(args: argparse.Namespace, vehicle, logs, space, elements, say) -
     from auvjax.stepsize import StepError, parse_tol
     from identification.steps import choose_fit_step
 
+    ahead = _compile_ahead(args, vehicle, logs)
     try:
         args.dt, method, _ = choose_fit_step(vehicle, logs, parse_tol(args.tol), say)
     except StepError as exc:
@@ -334,22 +335,41 @@ def choose_step(args: argparse.Namespace, vehicle, logs, space, elements, say) -
                     for y in log.channels.values())
     n_free = space.n + sum(len(elements) for log in logs if log.mode == "free")
     check_memory(args, logs, n_free, n_samples, vehicle.n_thrusters)
+    if ahead is not None and ahead[0] == (args.dt, method):
+        ahead[1].join()  # the fit then finds its programs compiled
     return method
+
+
+def _compile_ahead(args, vehicle, logs):
+    """((dt, method) guessed, thread): the fit's programs for the first step the choice tries,
+    compiled while it probes (one core each); None where it probes nothing (bench logs)."""
+    from identification.fit import compile_ahead
+    from identification.steps import first_candidate
+
+    dt = first_candidate(logs)
+    if dt is None:
+        return None
+    opts = parse_options(args)
+    thread = compile_ahead(vehicle, logs, args.free, tie=args.tie, bounds=opts.bounds,
+                           transforms=opts.transforms, noise=opts.noise,
+                           settings=fit_settings(args, opts, dt, "rk4"))
+    return (dt, "rk4"), thread
+
+
+def fit_settings(args: argparse.Namespace, opts: _Options, dt: float, method: str):
+    """The fit's :class:`~identification.objective.Settings` from the options."""
+    from identification import Settings
+
+    return Settings(dt=dt, method=method, interpolation=args.interpolation, piece=args.piece,
+                    segment=args.segment, free_initial=opts.free_initial,
+                    initial_window=args.initial_window)
 
 
 def run_fit(args: argparse.Namespace, opts: _Options, vehicle, logs, method: str, say):
     """:func:`identification.fit` with the command's options."""
-    from identification import Settings, fit
+    from identification import fit
 
-    settings = Settings(
-        dt=args.dt,
-        method=method,
-        interpolation=args.interpolation,
-        piece=args.piece,
-        segment=args.segment,
-        free_initial=opts.free_initial,
-        initial_window=args.initial_window,
-    )
+    settings = fit_settings(args, opts, args.dt, method)
     return fit(
         vehicle,
         logs,
