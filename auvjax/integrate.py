@@ -399,6 +399,7 @@ def rk4_rollout(
     method: str = "rk4",
     solve=None,
     n_explicit: int | None = None,
+    observe=None,
 ):
     """Fixed-step RK4 of dx/dt = f(x, u, *args) over N = len(u_half) steps, every k-th state kept.
 
@@ -434,9 +435,12 @@ def rk4_rollout(
             For reverse-mode gradients of a single run pass False: a 30 s log's gradient then
             costs 3.8x the forward pass instead of 7.8x (``benchmarks/``), for 16 s of compile
             instead of 11 s. Forward-mode Jacobians (``jax.jacfwd``) compile much faster looped.
+        observe: None, or ``(acc0, fn)`` to fold the states instead of keeping them: at every
+            output ``acc, y = fn(acc, x)``, in order (x0 is not passed; start acc0 from it).
 
     Returns:
-        (xs, status): xs of shape (N / k + 1, S, *batch), including x0.
+        (xs, status): xs of shape (N / k + 1, S, *batch), including x0; with ``observe``,
+        ((acc, ys), status): the last acc and the ys of every output (N / k, ...).
     """
     n_steps = u_half.shape[0]
     k = int(steps_per_output)
@@ -448,11 +452,12 @@ def rk4_rollout(
         stage_loop = x0.ndim == 1
     rk4 = _stepper(method, stage_loop, solve, n_explicit)
     one = _guarded_step(rk4, f, args, dt, theta_index, math.radians(theta_limit_deg))
-    return _scan_outputs(one, x0, u_full, u_half, k, checkpoint)
+    return _scan_outputs(one, x0, u_full, u_half, k, checkpoint, observe)
 
 
-def _scan_outputs(one, x0, u_full, u_half, k: int, checkpoint):
-    """:func:`rk4_rollout`'s loops: k steps ``one`` (checkpointed as asked) per output."""
+def _scan_outputs(one, x0, u_full, u_half, k: int, checkpoint, observe=None):
+    """:func:`rk4_rollout`'s loops: k steps ``one`` (checkpointed as asked) per output, each
+    output's state kept or (``observe``) folded."""
     n_steps = u_half.shape[0]
     batch = x0.shape[1:]
     if checkpoint:
@@ -461,6 +466,15 @@ def _scan_outputs(one, x0, u_full, u_half, k: int, checkpoint):
     def output(carry, u):
         carry, _ = jax.lax.scan(one, carry, u)
         return carry, carry[0]
+
+    if observe is not None:
+        fold = observe[1]
+
+        def output(carry, u):  # noqa: F811  the folding form of the loop above
+            inner, acc = carry
+            inner, _ = jax.lax.scan(one, inner, u)
+            acc, y = fold(acc, inner[0])
+            return (inner, acc), y
 
     if checkpoint == "output":
         output = jax.checkpoint(output)
@@ -473,6 +487,9 @@ def _scan_outputs(one, x0, u_full, u_half, k: int, checkpoint):
         jnp.full(batch, -1, jnp.int32),
         jnp.zeros((), jnp.int32),
     )
+    if observe is not None:
+        ((_, code, fail_step, _), acc), ys = jax.lax.scan(output, (init, observe[0]), us)
+        return (acc, ys), Status(code, fail_step)
     (_, code, fail_step, _), xs = jax.lax.scan(output, init, us)
     return jnp.concatenate([x0[None], xs], axis=0), Status(code, fail_step)
 
@@ -521,6 +538,7 @@ def rollout(
     checkpoint: bool | str = True,
     stage_loop: bool | None = None,
     method: str = "rk4",
+    observe=None,
 ):
     """Integrate the vehicle model over N = len(v_half) RK4 steps, every k-th state kept.
 
@@ -534,7 +552,7 @@ def rollout(
         v_half: voltages at t_i + dt/2, (N, n) or (N, n, *batch).
         dt: step [s].
         steps_per_output: k; N must be a multiple of k.
-        theta_limit_deg, checkpoint, stage_loop: see :func:`rk4_rollout`.
+        theta_limit_deg, checkpoint, stage_loop, observe: see :func:`rk4_rollout`.
         method: ``"rk4"`` (classic RK4, the seed's) or ``"imex"`` (ARK4(3)6L[2]SA, explicit in
             the vehicle's 12 states and implicit in the thrusters' Ua, Omega: stable at steps
             where RK4 is not; :func:`imex_step`).
@@ -547,6 +565,7 @@ def rollout(
         _model, (dynamics.coefficients(vehicle),), x0, v_full, v_half, dt, steps_per_output,
         theta_index=theta, theta_limit_deg=theta_limit_deg, checkpoint=checkpoint,
         stage_loop=stage_loop, method=method, solve=_thrusters, n_explicit=st.BODY,
+        observe=observe,
     )
 
 

@@ -1,7 +1,9 @@
 """Figures of merit of a run, computed from its trajectory inside jit (sweeps and design).
 
 Every metric is a function of the states sampled at the output interval (t_0 = 0, t_1, ...,
-t_T), so a sweep keeps only that trajectory, never every RK4 step. Conventions as in
+t_T), so a sweep needs only those states, never every RK4 step: :func:`compute` takes the
+trajectory, :func:`folded` the states one at a time as the run makes them (a sweep without
+user metrics keeps no trajectory at all). Conventions as in
 ``model.md``: NED inertial frame (z down, so a rise is a decrease of z), Bryant angles in
 radians, SI units. Shapes: ``t`` (T,), states ``xs`` (T, 12 + 2n, *batch), voltages ``volts``
 (T, n) shared by the batch or (T, n, *batch); a vehicle unbatched or batch-last
@@ -43,7 +45,7 @@ from auvjax import postprocess
 from auvjax import state as st
 from auvjax.vehicle import Vehicle
 
-__all__ = ["METRICS", "compute", "motor_currents", "safe_norm"]
+__all__ = ["METRICS", "compute", "folded", "motor_currents", "safe_norm"]
 
 METRICS: dict[str, tuple[str, str]] = {
     "x_final": ("m", "final x (north)"),
@@ -82,12 +84,13 @@ def motor_currents(xs, volts, vehicle: Vehicle):
         vehicle: unbatched or batch-last.
     """
 
+    return jax.vmap(lambda x, v: _currents_at(x, v, vehicle))(xs, volts)
+
+
+def _currents_at(x, v, vehicle: Vehicle):
+    """I_k of one sample: x (S, *batch), v (n,) or (n, *batch) -> (n, *batch)."""
     names = [f"current{k}" for k in range(1, vehicle.n_thrusters + 1)]
-
-    def at(x, v):  # one sample: x (S, *batch), v (n,) or (n, *batch)
-        return jnp.stack(jnp.broadcast_arrays(*postprocess.state_channels(vehicle, x, v, names)))
-
-    return jax.vmap(at)(xs, volts)
+    return jnp.stack(jnp.broadcast_arrays(*postprocess.state_channels(vehicle, x, v, names)))
 
 
 def _lead(a, ndim: int):
@@ -114,23 +117,14 @@ def compute(t, xs, volts, vehicle: Vehicle) -> dict[str, jax.Array]:
 
     speed = safe_norm(vel[:, 0], vel[:, 1], vel[:, 2])  # (T, *batch)
     top = jnp.max(speed, axis=0)
-    # First sample at or above 90 % of the top speed, and the one before it.
-    i = jnp.argmax(speed >= 0.9 * top[None], axis=0)
-    im1 = jnp.maximum(i - 1, 0)
-    s_i = jnp.take_along_axis(speed, i[None], axis=0)[0]
-    s_im1 = jnp.take_along_axis(speed, im1[None], axis=0)[0]
-    rising = (i > 0) & (s_i > s_im1)
-    frac = jnp.where(rising, (0.9 * top - s_im1) / jnp.where(rising, s_i - s_im1, 1.0), 0.0)
-    t90 = t[im1] + frac * (t[i] - t[im1])
+    t90 = _time_to_90(t, speed, top)
 
     dpos = jnp.diff(pos, axis=0)
     seg = safe_norm(dpos[:, 0], dpos[:, 1], dpos[:, 2])
     seg_h = safe_norm(dpos[:, 0], dpos[:, 1])
     half = (t.shape[0] - 1) // 2
     path_h = jnp.sum(seg_h[half:], axis=0)
-    dpsi = jnp.abs(psi[-1] - psi[half])
-    turning = dpsi > _MIN_YAW_FOR_RADIUS
-    radius = jnp.where(turning, path_h / jnp.where(turning, dpsi, 1.0), jnp.inf)
+    radius = _radius(path_h, jnp.abs(psi[-1] - psi[half]))
 
     current = motor_currents(xs, volts, vehicle)  # (T, n, *batch)
     v_full = volts if volts.ndim == current.ndim else _lead(volts, current.ndim)
@@ -156,3 +150,84 @@ def compute(t, xs, volts, vehicle: Vehicle) -> dict[str, jax.Array]:
         "peak_current": jnp.max(jnp.abs(current), axis=(0, 1)),
     }
     return {k: out[k] for k in METRICS}
+
+
+def _time_to_90(t, speed, top):
+    """First time the speed (T, *batch) reaches 90 % of ``top``: linear between the first
+    sample at or above it and the one before (0 for a run that never moves)."""
+    i = jnp.argmax(speed >= 0.9 * top[None], axis=0)
+    im1 = jnp.maximum(i - 1, 0)
+    s_i = jnp.take_along_axis(speed, i[None], axis=0)[0]
+    s_im1 = jnp.take_along_axis(speed, im1[None], axis=0)[0]
+    rising = (i > 0) & (s_i > s_im1)
+    frac = jnp.where(rising, (0.9 * top - s_im1) / jnp.where(rising, s_i - s_im1, 1.0), 0.0)
+    return t[im1] + frac * (t[i] - t[im1])
+
+
+def _radius(path_h, dpsi):
+    """L / |delta psi| of the second half; ``inf`` for a straight run."""
+    turning = dpsi > _MIN_YAW_FOR_RADIUS
+    return jnp.where(turning, path_h / jnp.where(turning, dpsi, 1.0), jnp.inf)
+
+
+def folded(t, x0, volts, vehicle: Vehicle):
+    """:func:`compute`'s metrics with the states folded in one at a time, for the ``observe``
+    of :func:`auvjax.integrate.rollout`: a sweep then keeps each variant's speed at the
+    samples (``time_to_90`` needs them all) instead of its whole trajectory.
+
+    Args: ``t`` (T,), ``x0`` the state at t_0 (S, *batch), ``volts`` (T, n) or (T, n, *batch)
+    and ``vehicle`` (unbatched or batch-last), as :func:`compute` takes them.
+
+    Returns:
+        (observe, finish): ``observe = (acc0, fn)`` for the rollout, and ``finish(acc,
+        speeds)`` -> the metrics (speeds: the rollout's ys, (T - 1, *batch) at t_1..t_T-1),
+        :func:`compute`'s on the same samples to rounding (its sums here taken in order).
+    """
+    half = (t.shape[0] - 1) // 2
+
+    def sample(x, i):
+        vel, pos, ang = x[st.VEL], x[st.POS], x[st.ANGLES]
+        current = _currents_at(x, volts[i], vehicle)  # (n, *batch)
+        v = volts[i] if volts.ndim - 1 == current.ndim else _lead(volts[i], current.ndim)
+        power = jnp.sum(v * current, axis=0)
+        peak = jnp.max(jnp.abs(current), axis=0)
+        return safe_norm(vel[0], vel[1], vel[2]), pos, ang, power, peak
+
+    speed0, pos0, ang0, power0, peak0 = sample(x0, 0)
+    zero = jnp.zeros_like(speed0)
+    acc0 = dict(i=jnp.zeros((), jnp.int32), pos=pos0, ang=ang0, power=power0, dist=zero,
+                path_h=zero, psi_half=ang0[2], top=speed0, zmin=pos0[2],
+                pitch=jnp.abs(ang0[1]), roll=jnp.abs(ang0[0]), energy=zero, peak=peak0)
+
+    def fn(acc, x):
+        i = acc["i"] + 1
+        speed, pos, ang, power, peak = sample(x, i)
+        d = pos - acc["pos"]
+        return dict(
+            i=i, pos=pos, ang=ang, power=power,
+            dist=acc["dist"] + safe_norm(d[0], d[1], d[2]),
+            path_h=acc["path_h"] + jnp.where(i - 1 >= half, safe_norm(d[0], d[1]), 0.0),
+            psi_half=jnp.where(i == half, ang[2], acc["psi_half"]),
+            top=jnp.maximum(acc["top"], speed), zmin=jnp.minimum(acc["zmin"], pos[2]),
+            pitch=jnp.maximum(acc["pitch"], jnp.abs(ang[1])),
+            roll=jnp.maximum(acc["roll"], jnp.abs(ang[0])),
+            energy=acc["energy"] + 0.5 * (power + acc["power"]) * (t[i] - t[i - 1]),
+            peak=jnp.maximum(acc["peak"], peak),
+        ), speed
+
+    def finish(acc, speeds):
+        speed = jnp.concatenate([speed0[None], speeds])
+        pos, ang = acc["pos"], acc["ang"]
+        out = {
+            "x_final": pos[0], "y_final": pos[1], "z_final": pos[2], "distance": acc["dist"],
+            "top_speed": acc["top"], "final_speed": speed[-1],
+            "time_to_90": _time_to_90(t, speed, acc["top"]),
+            "depth_change": pos[2] - pos0[2], "rise": jnp.maximum(0.0, pos0[2] - acc["zmin"]),
+            "max_abs_pitch": acc["pitch"], "max_abs_roll": acc["roll"],
+            "yaw_change": ang[2] - ang0[2],
+            "turn_radius": _radius(acc["path_h"], jnp.abs(ang[2] - acc["psi_half"])),
+            "energy": acc["energy"], "peak_current": acc["peak"],
+        }
+        return {k: out[k] for k in METRICS}
+
+    return (acc0, fn), finish

@@ -69,3 +69,40 @@ def test_metrics_at_rest_are_finite_with_finite_gradients(auviking):
     )
     assert float(f(1.0)) == 0.0
     assert np.isfinite(float(jax.grad(f)(1.0)))
+
+
+def test_folded_metrics_equal_compute_on_the_same_runs(auviking):
+    """metrics.folded through rollout(observe=) (what a sweep runs without user metrics:
+    no trajectory kept) gives compute's numbers on the kept trajectory: two turning variants
+    and a failing variant (frozen after its failure), shared and per-variant voltages."""
+    from auvjax.design.variants import block_vehicle, table
+    from auvjax.integrate import prepare_scenario, rollout
+    from auvjax.scenarios import Scenario
+
+    # A vanishing duct coefficient makes the vertical thruster's states blow up at 10 ms
+    sc = Scenario("mix", 2.0, {1: ((0.0, 0.0), (0.3, 12.0)), 2: ((0.0, 0.0), (0.3, 10.0))},
+                  dt=0.01, output_dt=0.02)
+    run = prepare_scenario(auviking, sc)
+    var = table(auviking, {"thrusters.port.position[2],thrusters.starboard.position[2]":
+                           [0.0, 0.0, -0.02], "thrusters.vertical.gamma": [1.0, 1e-9, 1.0]})
+    veh = block_vehicle(auviking, var.targets, jnp.asarray(var.values.T))
+    x0 = jnp.broadcast_to(run.x0[:, None], (run.x0.size, len(var)))
+    volts = run.volts_out
+    per_variant = jnp.stack([volts, 0.5 * volts, volts * jnp.asarray([[1.0, 0.2, 1.0]])], -1)
+
+    @jax.jit
+    def both(v_out):
+        xs, status = rollout(veh, x0, run.v_full, run.v_half, run.dt, run.k)
+        observe, finish = mt.folded(run.t_out, x0, v_out, veh)
+        (acc, speeds), status2 = rollout(veh, x0, run.v_full, run.v_half, run.dt, run.k,
+                                         observe=observe)
+        return mt.compute(run.t_out, xs, v_out, veh), finish(acc, speeds), status, status2
+
+    for v_out in (volts, per_variant):
+        ref, got, status, status2 = both(v_out)
+        np.testing.assert_array_equal(status.code, status2.code)
+        assert np.asarray(status.code).tolist() == [0, 1, 0]  # the middle one: non-finite
+        for name in mt.METRICS:
+            np.testing.assert_allclose(np.asarray(got[name]), np.asarray(ref[name]),
+                                       rtol=1e-12, atol=1e-15, err_msg=name)
+        assert abs(float(ref["yaw_change"][0])) > 1e-3 and np.isfinite(ref["turn_radius"][0])

@@ -8,7 +8,8 @@ of merit of :mod:`auvjax.metrics` and any user metrics. How it runs:
   (:func:`auvjax.vehicle.batch_vehicle`: the touched leaves get a trailing axis) and one state
   of shape (12 + 2n, b); :func:`auvjax.integrate.rollout` integrates the block at once, and the
   metrics are computed inside the same jit-compiled program from the states at the output
-  interval, so no full trajectory leaves the device.
+  interval, folded in as the run goes (:func:`auvjax.metrics.folded`; user metrics need the
+  trajectory at the output interval, which is then kept), so no trajectory leaves the device.
 - **Blocks, chunks, devices.** Variants are cut, in order, into blocks of ``block`` variants
   (the last one padded with copies of its last variant). One *chunk* runs one block on each
   local JAX device at once (``jax.shard_map`` over a 1-D mesh): memory is bounded by the
@@ -121,29 +122,29 @@ def _vmap_axes(batched: Vehicle, base: Vehicle):
 def _block_metrics(
     vehicle, x0, v_full, v_half, t_out, dt, values, *, targets, k, theta_limit, user
 ):
-    """Metrics of one block on one device: values (n_columns, b) -> (M, b), code, step."""
+    """Metrics of one block on one device: values (n_columns, b) -> (M, b), code, step.
+
+    Without user metrics they are folded in as the run goes (:func:`auvjax.metrics.folded`:
+    no trajectory kept); a user metric needs the trajectory at the output interval."""
     batched = block_vehicle(vehicle, targets, values)
     b = values.shape[1]
-    xs, status = rollout(
-        batched,
-        jnp.broadcast_to(x0[:, None], (x0.shape[0], b)),
-        v_full,
-        v_half,
-        dt,
-        k,
-        theta_limit,
-    )
+    xb = jnp.broadcast_to(x0[:, None], (x0.shape[0], b))
     volts = v_full[::k]
-    m = mt.compute(t_out, xs, volts, batched)
-    cols = [m[name] for name in mt.METRICS]
     if user:
+        xs, status = rollout(batched, xb, v_full, v_half, dt, k, theta_limit)
+        m = mt.compute(t_out, xs, volts, batched)
         axes = (Trajectory(None, -1, None), _vmap_axes(batched, vehicle))
         traj = Trajectory(t_out, xs, volts)
-        for _, fn in user:
-            cols.append(jax.vmap(fn, in_axes=axes)(traj, batched))
-    out = jnp.stack([jnp.broadcast_to(jnp.asarray(c, xs.dtype), (b,)) for c in cols])
+        cols = [m[name] for name in mt.METRICS]
+        cols += [jax.vmap(fn, in_axes=axes)(traj, batched) for _, fn in user]
+    else:
+        observe, finish = mt.folded(t_out, xb, volts, batched)
+        (acc, speeds), status = rollout(batched, xb, v_full, v_half, dt, k, theta_limit,
+                                        observe=observe)
+        m = finish(acc, speeds)
+        cols = [m[name] for name in mt.METRICS]
+    out = jnp.stack([jnp.broadcast_to(jnp.asarray(c, x0.dtype), (b,)) for c in cols])
     return out, status.code, status.step
-
 
 
 @partial(jax.jit, static_argnames=("targets", "k", "theta_limit", "user", "mesh"))
@@ -215,14 +216,16 @@ def use_host_devices(n: int | None = None) -> int | None:
 
 
 
-def _default_block(platform: str, n_out: int, n_state: int, itemsize: int, n_variants: int) -> int:
+def _default_block(platform: str, n_out: int, n_state: int, itemsize: int, n_variants: int,
+                   keeps_states: bool = True) -> int:
     """Variants per device per chunk: at most 1024 (2 CPU devices, 30 s surge, per device 128,
     512, 1024, 2048 variants: 266, 250, 214, 198 ns per variant-step), within ~1 GB per device
-    (the states at the output interval and their reductions); the variants then shared out
-    evenly over an even number of blocks (two devices, or one, finish together) so that the
-    last block carries little padding. It depends on the sweep alone, never on the devices."""
+    (with user metrics, ``keeps_states``, the states at the output interval and their
+    reductions; else the speeds the folded metrics keep); the variants then shared out evenly
+    over an even number of blocks (two devices, or one, finish together) so that the last
+    block carries little padding. It depends on the sweep alone, never on the devices."""
     cap = 1024
-    per_variant = (n_out + 1) * n_state * itemsize * 4  # trajectory and its reductions
+    per_variant = (n_out + 1) * (n_state if keeps_states else 1) * itemsize * 4
     cap = max(8, min(cap, int(1e9 // per_variant)) // 8 * 8)
     n_blocks = -(-n_variants // cap)
     if n_blocks > 1:
@@ -277,7 +280,8 @@ def _plan(vehicle, scenario, variants, user, block, theta_limit) -> SweepPlan:
     names = (*mt.METRICS, *(name for name, _ in user))
     if block is None:
         platform = jax.local_devices()[0].platform
-        block = _default_block(platform, n_out, st.size(n), dtype.itemsize, len(variants))
+        block = _default_block(platform, n_out, st.size(n), dtype.itemsize, len(variants),
+                               keeps_states=bool(user))
     if not (isinstance(block, int) and block >= 1):
         raise SweepError(f"block (variants per device per chunk) must be >= 1, got {block!r}")
     meta, header = file_head(vehicle, scenario, variants, dtype, block, names)
