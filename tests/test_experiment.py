@@ -203,6 +203,41 @@ def test_plan_command_writes_runs_report_and_figures(suite_file, tmp_path, capsy
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
 
 
+def test_report_says_why_a_coefficient_is_not_reached():
+    """not_reached names each unidentifiable coefficient with the fit's verdict, the
+    coefficient it is most correlated with, and for rotational drag the attitude reached and
+    the thrusters' moment arm: AUViking's thrusters (along x at y = +-0.25 m, along z at the
+    CG) have none about the roll and pitch axes, 0.25 m about yaw."""
+    from types import SimpleNamespace as NS
+
+    import numpy as np
+
+    from auvjax.design.plan_report import not_reached
+
+    veh = load_vehicle("auviking")
+    est = [NS(name="drag.rotational[0]", relative_std_error=0.075, identifiable=False,
+              reasons=("relative std error 7.5% > 2%",)),
+           NS(name="drag.rotational[1]", relative_std_error=0.05, identifiable=False,
+              reasons=("relative std error 5% > 2%",)),
+           NS(name="drag.cd[0]", relative_std_error=0.003, identifiable=True, reasons=()),
+           NS(name="drag.rotational[2]", relative_std_error=0.03, identifiable=False,
+              reasons=("relative std error 3% > 2%",))]
+    corr = np.array([[1.0, 0.2, -0.6, 0.0], [0.2, 1.0, 0.1, 0.0], [-0.6, 0.1, 1.0, 0.3],
+                     [0.0, 0.0, 0.3, 1.0]])
+    result = NS(attitude=np.array([[1.8, 2.1], [4.8, 5.4]]))
+    nr = not_reached(NS(estimates=est, correlation=corr), veh, result, 30.0)
+    assert [d["name"] for d in nr] == ["drag.rotational[0]", "drag.rotational[1]",
+                                       "drag.rotational[2]"]
+    roll, pitch, yaw = (d["reason"] for d in nr)
+    assert roll.startswith("relative std error 7.5% > 2%; most correlated with drag.cd[0] (-0.60)")
+    assert "at most 4.8 deg of roll of the 30 deg limit" in roll
+    assert "no thruster has a moment arm about the body's roll axis" in roll
+    assert "most correlated with drag.rotational[0] (+0.20)" in pitch
+    assert "at most 5.4 deg of pitch" in pitch and "moment arm about the body's pitch" in pitch
+    assert yaw.endswith("most correlated with drag.cd[0] (+0.30); the thrusters' largest "
+                        "moment arm about that axis is 0.25 m")
+
+
 def test_plan_command_refuses_bad_input_before_compute(suite_file, tmp_path, capsys):
     base = ["plan", "auviking", "--free", "drag.cd", "--sensors", str(suite_file)]
     cases = [([], "give --tank"), (["--tank", "20x8x4"], "--out DIR is required"),

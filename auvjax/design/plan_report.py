@@ -31,11 +31,54 @@ def _parameters(pr) -> dict:
             for e in pr.estimates}
 
 
-def not_reached(plan_pred) -> list[dict]:
+_AXES = ("roll", "pitch", "yaw")
+
+
+def _authority(vehicle, axis: int) -> float:
+    """The thrusters' largest moment arm about a body axis, |(r_k x d_k)[axis]| [m]."""
+    import numpy as np
+
+    arms = [abs(float(np.cross(np.asarray(t.position), np.asarray(t.direction))[axis]))
+            for t in vehicle.thrusters]
+    return max(arms, default=0.0)
+
+
+def _why(i: int, plan_pred, vehicle=None, result=None, limit_deg=None) -> list[str]:
+    """Why coefficient i stays poorly determined, from the plan itself: the coefficient it is
+    most correlated with and, for rotational drag, how much the runs excite that axis."""
+    import numpy as np
+
+    est = plan_pred.estimates[i]
+    out = []
+    corr = np.asarray(plan_pred.correlation, float)
+    if corr.shape[0] > 1:
+        row = np.where(np.arange(corr.shape[0]) == i, 0.0, np.abs(corr[i]))
+        j = int(np.argmax(row))
+        out.append(f"most correlated with {plan_pred.estimates[j].name} ({corr[i, j]:+.2f})")
+    if vehicle is not None and est.name.startswith("drag.rotational[") and result is not None:
+        axis = int(est.name[len("drag.rotational["):-1])
+        arm = _authority(vehicle, axis)
+        if axis < 2:
+            reach = float(np.max(np.asarray(result.attitude)[:, axis]))
+            lim = f" of the {limit_deg:g} deg limit" if limit_deg else ""
+            out.append(f"the runs reach at most {reach:.3g} deg of {_AXES[axis]}{lim}")
+        if arm < 1e-3:
+            out.append(f"no thruster has a moment arm about the body's {_AXES[axis]} axis "
+                       f"(largest {arm:.2g} m): the inputs reach {_AXES[axis]} only through "
+                       "its coupling with the other motions")
+        else:
+            out.append(f"the thrusters' largest moment arm about that axis is {arm:.3g} m")
+    return out
+
+
+def not_reached(plan_pred, vehicle=None, result=None, limit_deg=None) -> list[dict]:
     """The coefficients the plan leaves unidentifiable: the best relative standard error it
-    reaches and why (the fit's verdict: too large an error, or a correlation)."""
+    reaches and why (the fit's verdict: too large an error, or a correlation; then what the
+    plan shows of the cause: the most correlated coefficient and, for rotational drag, the
+    attitude the runs reach and the thrusters' moment arm about that axis)."""
     return [{"name": e.name, "best_relative_std_error": _num(e.relative_std_error),
-             "reason": "; ".join(e.reasons)} for e in plan_pred.estimates if not e.identifiable]
+             "reason": "; ".join([*e.reasons, *_why(i, plan_pred, vehicle, result, limit_deg)])}
+            for i, e in enumerate(plan_pred.estimates) if not e.identifiable]
 
 
 def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, settings,
@@ -63,7 +106,7 @@ def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, se
         },
         "standard": {"runs": list(standard_runs), "criteria": _criteria(std_pred),
                      "parameters": _parameters(std_pred)},
-        "not_reached": not_reached(plan_pred),
+        "not_reached": not_reached(plan_pred, vehicle, result, settings.attitude_limit_deg),
         "optimizer": {"seconds": result.seconds, "iterations": len(result.history),
                       "history": [{"criterion": _num(c), "largest_violation": _num(v),
                                    "penalty_weight": _num(m)} for c, v, m in result.history]},
