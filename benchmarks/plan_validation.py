@@ -8,8 +8,9 @@ them), logged by the plain-numpy model under ``solve_ivp`` (``numpy_model.py``, 
 channel), and fitted by ``identification.fit`` (what ``auvjax fit`` runs) from the vehicle
 file's values. The same for the standard dive, surge, turn and zigzag with the same sensors and
 total duration. Per design, truth and coefficient: the realised error in fitted standard errors,
-the fitted standard error over the predicted one, and the true path's least margin to the tank
-(walls, floor, surface).
+the fitted standard error over the predicted one (at the planning values) and over the one
+predicted at the truth (``predict`` knowing the true values), and the true path's least margin
+to the tank (walls, floor, surface).
 
     python benchmarks/plan_validation.py PLAN [--truths 4] [--seed 0] [--out FILE.json]
 
@@ -88,16 +89,33 @@ def fit_design(vehicle, truth_values, runs, free, suite, tank, rng, folder: Path
 
 
 def compare(entry: dict, predicted: dict, truth: dict, space) -> dict:
-    """Per coefficient: (fitted - true) / fitted se, and fitted se / predicted se."""
+    """Per coefficient: (fitted - true) / fitted se, fitted se / predicted se (the plan's
+    prediction, at the planning values), and fitted se / the se predicted at the truth."""
     out = {}
     for p in space.params:
         e = entry["estimates"][p.name]
         true = truth[p.paths[0]]
         pred = predicted[p.name]["predicted_std_error"]
+        at_truth = entry["predicted_at_truth"][p.name]
         se = e["std_error"]
         out[p.name] = {"error_over_se": (e["value"] - true) / se if se else math.inf,
-                       "se_over_predicted": se / pred if pred else math.inf}
+                       "se_over_predicted": se / pred if pred else math.inf,
+                       "se_over_predicted_at_truth": se / at_truth if at_truth else math.inf}
+        lo, hi = predicted[p.name].get("predicted_std_error_range") or (None, None)
+        if lo and hi:  # the plan's range over values x (1 -+ spread): 1 inside, else how far
+            out[p.name]["se_over_predicted_range"] = se / hi if se > hi else min(se / lo, 1.0)
     return out
+
+
+def predicted_at(vehicle, truth: dict, scenarios, free, suite) -> dict:
+    """{coefficient: std error} that ``auvjax.design.planning.predict`` gives for the runs
+    when it knows the true values: what separates the prediction's own accuracy from the
+    effect of planning at values 30% off."""
+    from auvjax.design.planning import predict
+    from auvjax.vehicle import set_values
+
+    pr = predict(set_values(vehicle, truth), scenarios, free, suite)
+    return {e.name: float(e.std_error) for e in pr.estimates}
 
 
 def run_all(plan_dir: Path, n_truths: int, seed: int, out: Path) -> dict:
@@ -107,10 +125,9 @@ def run_all(plan_dir: Path, n_truths: int, seed: int, out: Path) -> dict:
     vehicle = load_vehicle(rep["vehicle"])
     space = ParameterSpace(vehicle, rep["free"])
     suite = load_sensors(rep["sensors"], vehicle.n_thrusters, "free", base_rate=sc.BASE_RATE)
-    plan = [as_run(load_scenario(plan_dir / f, vehicle)) for f in rep["plan"]["files"]]
+    plan = [load_scenario(plan_dir / f, vehicle) for f in rep["plan"]["files"]]
     each = rep["runs"] * rep["run_duration_s"] / len(synthetic.SCENARIOS)
-    std = [as_run(synthetic.SCENARIOS[n].with_times(duration=each))
-           for n in synthetic.SCENARIOS]
+    std = [synthetic.SCENARIOS[n].with_times(duration=each) for n in synthetic.SCENARIOS]
     designs = {"plan": (plan, rep["plan"]["parameters"], rep["tank"]),
                "standard": (std, rep["standard"]["parameters"], None)}
     truths = draw_truths(vehicle, space, n_truths, rep.get("spread", 0.3), seed)
@@ -119,13 +136,18 @@ def run_all(plan_dir: Path, n_truths: int, seed: int, out: Path) -> dict:
     for i, truth in enumerate(truths):
         for name, (runs, predicted, tank) in designs.items():
             key = f"{name}/{i}"
-            if key in results:
+            if key in results and "predicted_at_truth" in results[key]:
+                results[key]["compare"] = compare(results[key], predicted, truth, space)
                 continue
-            rng = np.random.default_rng(1000 * seed + 10 * i + (name == "plan"))
-            with tempfile.TemporaryDirectory() as tmp:
-                entry = fit_design(vehicle, truth, runs, rep["free"], suite, tank, rng,
-                                   Path(tmp))
+            if key in results:  # a fit of an earlier run of this script: add the prediction
+                entry = results[key]
+            else:
+                rng = np.random.default_rng(1000 * seed + 10 * i + (name == "plan"))
+                with tempfile.TemporaryDirectory() as tmp:
+                    entry = fit_design(vehicle, truth, [as_run(r) for r in runs], rep["free"],
+                                       suite, tank, rng, Path(tmp))
             entry["truth"] = truth
+            entry["predicted_at_truth"] = predicted_at(vehicle, truth, runs, rep["free"], suite)
             entry["compare"] = compare(entry, predicted, truth, space)
             results[key] = entry
             worst = max(abs(c["error_over_se"]) for c in entry["compare"].values())
@@ -133,7 +155,9 @@ def run_all(plan_dir: Path, n_truths: int, seed: int, out: Path) -> dict:
                   f"|error|/se {worst:.2f}, margins {entry['margins_m']}", flush=True)
             doc = {"plan": str(plan_dir), "truths": n_truths, "seed": seed, "results": results}
             atomic_write_text(out, json.dumps(doc, indent=1) + "\n")
-    return {"plan": str(plan_dir), "truths": n_truths, "seed": seed, "results": results}
+    doc = {"plan": str(plan_dir), "truths": n_truths, "seed": seed, "results": results}
+    atomic_write_text(out, json.dumps(doc, indent=1) + "\n")  # the comparisons, recomputed
+    return doc
 
 
 def summarise(doc: dict) -> str:
@@ -146,12 +170,21 @@ def summarise(doc: dict) -> str:
         names = list(entries[0]["compare"])
         conv = sum(e["converged"] for e in entries)
         lines += [f"{design}: {conv}/{len(entries)} fits converged", "",
-                  "| coefficient | max abs error/se | se/predicted (min-max) |",
-                  "| --- | ---: | ---: |"]
+                  "| coefficient | max abs error/se | se/predicted (min-max) "
+                  "| se/predicted at the truth (min-max) |",
+                  "| --- | ---: | ---: | ---: |"]
         for n in names:
             err = [abs(e["compare"][n]["error_over_se"]) for e in entries]
             rat = [e["compare"][n]["se_over_predicted"] for e in entries]
-            lines.append(f"| {n} | {max(err):.2f} | {min(rat):.2f}-{max(rat):.2f} |")
+            at = [e["compare"][n]["se_over_predicted_at_truth"] for e in entries]
+            lines.append(f"| {n} | {max(err):.2f} | {min(rat):.2f}-{max(rat):.2f} "
+                         f"| {min(at):.2f}-{max(at):.2f} |")
+        rng = [e["compare"][n].get("se_over_predicted_range") for e in entries for n in names]
+        if all(r is not None for r in rng):
+            inside = sum(r == 1.0 for r in rng)
+            lines.append(f"\nfitted se inside the plan's predicted range (values x (1 -+ "
+                         f"spread)): {inside} of {len(rng)}; outside it by a factor "
+                         f"{min(rng):.2f}-{max(rng):.2f}")
         margins = [m for e in entries for m in e["margins_m"]]
         if margins:
             lines.append(f"\nleast tank margin over every run and truth: {min(margins):.2f} m")
@@ -178,7 +211,11 @@ def plot(doc: dict, path: Path) -> None:
                     color=f"C{j}", ms=4)
             a2.plot(x, [e["compare"][n]["se_over_predicted"] for n in names], "o",
                     color=f"C{j}", ms=4)
+            a2.plot(x + 0.1, [e["compare"][n]["se_over_predicted_at_truth"] for n in names],
+                    "o", mfc="none", color=f"C{j}", ms=4)
         a1.plot([], [], "o", color=f"C{j}", label=design)
+        a2.plot([], [], "o", mfc="none", color=f"C{j}",
+                label=f"{design}: against the se predicted at the truth")
     for y in (-3, 3):
         a1.axhline(y, color="k", ls="--", lw=1)
     for y in (1 / 1.5, 1.5):
@@ -189,6 +226,7 @@ def plot(doc: dict, path: Path) -> None:
     a2.set_xticks(np.arange(len(names or [])))
     a2.set_xticklabels(names or [], rotation=60, ha="right", fontsize=8)
     a1.legend()
+    a2.legend(fontsize=7, loc="lower left")
     a1.set_title("realised fits of logs made from the plan (numpy model) vs its prediction")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

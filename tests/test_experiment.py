@@ -20,6 +20,7 @@ from auvjax.design import experiment as ex
 from auvjax.design.planning import predict
 from auvjax.errors import UserError
 from auvjax.scenarios import Scenario, load_scenario
+from auvjax.vehicle import get_value, set_values
 from identification.sensors import load_sensors
 
 FREE = "drag.cd,drag.rotational,thrusters.*.gamma,thrusters.*.dbeta"
@@ -190,14 +191,21 @@ def test_plan_command_writes_runs_report_and_figures(suite_file, tmp_path, capsy
     rep = json.loads((out / "report.json").read_text())
     suite = load_sensors(str(suite_file), 3, "free", base_rate=100.0)
     pr = predict(veh, runs, "drag.cd,thrusters.*.dbeta", suite)
-    for e in pr.estimates:
-        got = rep["plan"]["parameters"][e.name]["predicted_relative_std_error"]
-        assert got == pytest.approx(e.relative_std_error, rel=1e-9)
+    corner = predict(set_values(veh, {p: 1.3 * get_value(veh, p) for p in (
+        "drag.cd[0]", "drag.cd[1]", "drag.cd[2]", "thrusters.port.dbeta",
+        "thrusters.starboard.dbeta", "thrusters.vertical.dbeta")}), runs,
+        "drag.cd,thrusters.*.dbeta", suite)
+    for e, c in zip(pr.estimates, corner.estimates, strict=True):
+        p = rep["plan"]["parameters"][e.name]
+        assert p["predicted_relative_std_error"] == pytest.approx(e.relative_std_error, rel=1e-9)
+        lo, hi = p["predicted_std_error_range"]  # over the values, x 0.7 and x 1.3
+        assert lo <= e.std_error <= hi and lo <= c.std_error <= hi
+        assert lo < hi  # 30% on every value moves every standard error
     assert rep["standard"]["runs"] == ["dive", "surge", "turn", "zigzag"]
     assert set(rep["standard"]["parameters"]) == set(rep["plan"]["parameters"])
     assert len(rep["plan"]["tank_margin_m"]) == 2 and min(rep["plan"]["tank_margin_m"]) > 0
     md = (out / "report.md").read_text()
-    assert md.count("| drag.cd[") == 3
+    assert md.count("| drag.cd[") == 3 and "| plan, values x (1 -+ 0.3) |" in md
     for f in ("inputs.png", "paths.png", "errors.png"):
         assert (out / f).stat().st_size > 10_000
     assert not [p for p in out.iterdir() if p.name.startswith(".")]

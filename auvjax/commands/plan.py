@@ -204,7 +204,13 @@ def _plan(args) -> int:
     runs, standard = _plan_scenarios(res, grid, tank, ps, vehicle)
     say("predicting the plan and the standard manoeuvres with the fit's own information")
     plan_pred, std_pred = _predict_both(args, vehicle, em, runs, standard)
-    _write_plan(args, vehicle, tank, grid, ps, res, runs, standard, plan_pred, std_pred)
+    if ps.spread > 0:
+        say(f"and the plan at every free value x (1 -+ {ps.spread:g})")
+        corners = _predict_corners(args, vehicle, em, runs, ps.spread)
+    else:
+        corners = []
+    _write_plan(args, vehicle, tank, grid, ps, res, runs, standard, plan_pred, std_pred,
+                corners)
     if not args.quiet:
         print(summary(plan_pred, vehicle, runs, args))
         print(f"standard manoeuvres ({', '.join(r.name for r in standard)}): largest relative "
@@ -241,7 +247,27 @@ def _predict_both(args, vehicle, em, runs, standard):
             predict(vehicle, standard, args.free, em.suite, **kw))
 
 
-def _write_plan(args, vehicle, tank, grid, ps, res, runs, standard, plan_pred, std_pred):
+def _predict_corners(args, vehicle, em, runs, spread: float):
+    """The plan's prediction with every free value x (1 - spread) and x (1 + spread): the
+    range its standard errors span when the truth is that far from the planning values."""
+    import numpy as np
+
+    from auvjax.design.planning import predict
+    from auvjax.vehicle import set_values
+
+    space = em.space
+    vals = np.asarray(space.values(space.theta0()))
+    out = []
+    for f in (1.0 - spread, 1.0 + spread):
+        truth = {q: float(vals[i] * f) for i, p in enumerate(space.params) for q in p.paths}
+        out.append(predict(set_values(vehicle, truth), runs, args.free, em.suite,
+                           tie=args.tie or None, rse_threshold=args.rse_threshold,
+                           corr_threshold=args.corr_threshold))
+    return out
+
+
+def _write_plan(args, vehicle, tank, grid, ps, res, runs, standard, plan_pred, std_pred,
+                corners=()):
     """The run TOMLs, the figures, then the report (each file whole or not at all)."""
     import shlex
     import sys
@@ -269,7 +295,8 @@ def _write_plan(args, vehicle, tank, grid, ps, res, runs, standard, plan_pred, s
             draw(tmp)
     rep = plan_report(res, plan_pred, std_pred, vehicle=vehicle, free=args.free,
                       sensors=args.sensors, tank=tank, settings=ps, grid=grid,
-                      run_files=files, standard_runs=[r.name for r in standard])
+                      run_files=files, standard_runs=[r.name for r in standard],
+                      corners=corners)
     command = "auvjax plan " + " ".join(shlex.quote(a) for a in sys.argv[2:]) \
         if len(sys.argv) > 2 else "auvjax plan"
     atomic_write_text(out / "report.json", json.dumps(rep, indent=1) + "\n")

@@ -81,9 +81,23 @@ def not_reached(plan_pred, vehicle=None, result=None, limit_deg=None) -> list[di
             for i, e in enumerate(plan_pred.estimates) if not e.identifiable]
 
 
+def _with_range(params: dict, plan_pred, corners) -> dict:
+    """The parameters with the range of their predicted (relative) standard errors over the
+    planning values and the corner predictions (every free value x (1 -+ spread))."""
+    for i, e in enumerate(plan_pred.estimates):
+        se = [e.std_error] + [c.estimates[i].std_error for c in corners]
+        rse = [e.relative_std_error] + [c.estimates[i].relative_std_error for c in corners]
+        params[e.name]["predicted_std_error_range"] = [_num(min(se)), _num(max(se))]
+        params[e.name]["predicted_relative_std_error_range"] = [_num(min(rse)),
+                                                                _num(max(rse))]
+    return params
+
+
 def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, settings,
-                grid, run_files: Sequence[str], standard_runs: Sequence[str]) -> dict:
-    """Everything ``plan/report.json`` holds (see the module)."""
+                grid, run_files: Sequence[str], standard_runs: Sequence[str],
+                corners: Sequence = ()) -> dict:
+    """Everything ``plan/report.json`` holds (see the module). ``corners``: the plan's
+    predictions with every free value x (1 - spread) and x (1 + spread)."""
     s = tank.start_point()
     return {
         "vehicle": vehicle.name, "free": free, "sensors": sensors,
@@ -96,7 +110,7 @@ def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, se
         "plan": {
             "files": list(run_files),
             "criteria": _criteria(plan_pred),
-            "parameters": _parameters(plan_pred),
+            "parameters": _with_range(_parameters(plan_pred), plan_pred, corners),
             "tank_margin_m": [_num(m) for m in result.margins],
             "tank_margin_over_draws_m": [_num(m) for m in result.margins_draws],
             "max_abs_roll_deg": [_num(a[0]) for a in result.attitude],
@@ -133,14 +147,16 @@ def report_markdown(rep: dict, figures: Sequence[str], command: str) -> str:
          "", "Predicted relative standard errors (the fit's information, initial pose and "
          "velocities free), against the standard manoeuvres "
          f"({', '.join(rep['standard']['runs'])}) with the same sensors and total duration:",
-         "", "| coefficient | value | plan | standard | plan identifiable "
-         "| standard identifiable |",
-         "| --- | ---: | ---: | ---: | --- | --- |"]
+         "", f"| coefficient | value | plan | plan, values x (1 -+ {rep['spread']:g}) | "
+         "standard | plan identifiable | standard identifiable |",
+         "| --- | ---: | ---: | ---: | ---: | --- | --- |"]
     sp = rep["standard"]["parameters"]
     for name, p in rep["plan"]["parameters"].items():
         q = sp[name]
+        lo, hi = p.get("predicted_relative_std_error_range", [None, None])
+        band = "n/a" if lo is None else f"{_pct(lo)}-{_pct(hi)}"
         L.append(f"| {name} | {p['value']:.4g} | {_pct(p['predicted_relative_std_error'])} | "
-                 f"{_pct(q['predicted_relative_std_error'])} | "
+                 f"{band} | {_pct(q['predicted_relative_std_error'])} | "
                  f"{'yes' if p['identifiable'] else 'no'} | "
                  f"{'yes' if q['identifiable'] else 'no'} |")
     pc, sc = rep["plan"]["criteria"], rep["standard"]["criteria"]
