@@ -173,6 +173,7 @@ def test_optimizer_improves_the_criterion_and_stays_in_a_small_tank(model, objec
     assert len(lines) == 2 + 12
 
 
+@pytest.mark.slow
 def test_plan_command_writes_runs_report_and_figures(suite_file, tmp_path, capsys):
     """``auvjax plan --tank`` (screening only, --iterations 0): the run files load as
     scenarios, the report's predictions are those of the runs written, and the figures exist."""
@@ -209,6 +210,25 @@ def test_plan_command_writes_runs_report_and_figures(suite_file, tmp_path, capsy
     for f in ("inputs.png", "paths.png", "errors.png"):
         assert (out / f).stat().st_size > 10_000
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_report_ranges_span_the_planning_values_and_the_corners():
+    """Each standard error's range in the report: the least and largest over the prediction
+    at the planning values and those at every value x (1 -+ spread)."""
+    from types import SimpleNamespace as NS
+
+    from auvjax.design.plan_report import _parameters, _with_range
+
+    def pred(se):
+        return NS(estimates=[NS(name=n, value=1.0, std_error=s, relative_std_error=s,
+                                identifiable=True, reasons=())
+                             for n, s in zip("ab", se, strict=True)])
+
+    at, lo, hi = pred([0.02, 0.5]), pred([0.01, 0.7]), pred([0.03, 0.4])
+    got = _with_range(_parameters(at), at, [lo, hi])
+    assert got["a"]["predicted_std_error_range"] == [0.01, 0.03]
+    assert got["b"]["predicted_relative_std_error_range"] == [0.4, 0.7]
+    assert _with_range(_parameters(at), at, [])["b"]["predicted_std_error_range"] == [0.5, 0.5]
 
 
 def test_report_says_why_a_coefficient_is_not_reached():

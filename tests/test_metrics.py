@@ -91,17 +91,20 @@ def test_folded_metrics_equal_compute_on_the_same_runs(auviking):
     per_variant = jnp.stack([volts, 0.5 * volts, volts * jnp.asarray([[1.0, 0.2, 1.0]])], -1)
 
     @jax.jit
-    def both(v_out):
-        xs, status = rollout(veh, x0, run.v_full, run.v_half, run.dt, run.k)
-        observe, finish = mt.folded(run.t_out, x0, v_out, veh)
-        (acc, speeds), status2 = rollout(veh, x0, run.v_full, run.v_half, run.dt, run.k,
-                                         observe=observe)
-        return mt.compute(run.t_out, xs, v_out, veh), finish(acc, speeds), status, status2
+    def both(volts, per_variant):  # one compile; RK4's stages looped (less to compile)
+        xs, status = rollout(veh, x0, run.v_full, run.v_half, run.dt, run.k, stage_loop=True)
+        out = []
+        for v_out in (volts, per_variant):
+            observe, finish = mt.folded(run.t_out, x0, v_out, veh)
+            (acc, speeds), status2 = rollout(veh, x0, run.v_full, run.v_half, run.dt, run.k,
+                                             observe=observe, stage_loop=True)
+            out.append((mt.compute(run.t_out, xs, v_out, veh), finish(acc, speeds), status2))
+        return out, status
 
-    for v_out in (volts, per_variant):
-        ref, got, status, status2 = both(v_out)
+    pairs, status = both(volts, per_variant)
+    assert np.asarray(status.code).tolist() == [0, 1, 0]  # the middle one: non-finite
+    for ref, got, status2 in pairs:
         np.testing.assert_array_equal(status.code, status2.code)
-        assert np.asarray(status.code).tolist() == [0, 1, 0]  # the middle one: non-finite
         for name in mt.METRICS:
             np.testing.assert_allclose(np.asarray(got[name]), np.asarray(ref[name]),
                                        rtol=1e-12, atol=1e-15, err_msg=name)
