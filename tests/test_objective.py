@@ -141,3 +141,17 @@ def test_group_is_a_pytree_of_its_arrays_with_the_layout_static(bench_fit):
     np.testing.assert_allclose(
         g.u_half[p], profile.at(jnp.asarray(g.piece_t0[p] + (i[:-1] + 0.5) * dt)),
         rtol=0, atol=1e-12)
+
+
+def test_static_compares_a_vehicle_by_value(auviking):
+    """identification.static.Static (how a fit's layout holds its vehicle): equal, with one
+    hash, for equal values in other objects; unequal for one changed value or another
+    dtype, so JAX's cache compiles anew exactly when the vehicle's constants change."""
+    from auvjax.vehicle import set_values
+    from identification.static import Static
+
+    a, b = Static(auviking), Static(set_values(auviking, {"drag.cd[0]": 1.07}))
+    assert a == b and hash(a) == hash(b) and a.tree is auviking
+    c = Static(set_values(auviking, {"drag.cd[0]": 1.07 + 1e-15}))
+    assert a != c
+    assert a != Static(auviking.astype(jnp.float32)) and a != auviking
