@@ -142,8 +142,7 @@ def _evaluate(x, c: Coefficients, volts, implicit=None):
 
     # Loads at the CG in body axes, and the thrusters' own dynamics. For a batch they are
     # computed once into buffers: fused into each of the 18 output kernels instead, XLA
-    # repeats them in every one (3.7x the arithmetic written; 1,024 variants in float64:
-    # 382 -> 300 ns per variant-step).
+    # repeats them in every one (several times the arithmetic written; benchmarks/README.md).
     loads = lambda s, v, w, R, volts: _loads(s, v, w, R, volts, c)
     F, M, th = kin.materialize(loads, s, v, w, R, volts) if x.ndim > 1 else loads(s, v, w, R, volts)
 

@@ -424,17 +424,17 @@ def rk4_rollout(
             then stores the carry (state, ~150 bytes) of every step and recomputes each step's
             intermediates. ``"output"`` also checkpoints each output interval, so reverse mode
             stores only one carry per output (memory grows with the saved outputs, not the
-            steps) for one more forward pass (3 s of surge at 10 ms output: 81 instead of
-            43 ms). No effect on a forward run or forward-mode derivatives. False stores every
+            steps) for one more forward pass. No effect on a forward run or forward-mode
+            derivatives. False stores every
             intermediate and, with XLA's loop folding on (``auvjax.xla``), takes minutes to
             compile.
         stage_loop: RK4's four stages as a loop (one copy of f to compile) rather than
             unrolled (:func:`rk4_step`); the same method. Default: looped for a single run
             (compiles in a fraction of the time, as fast with XLA's loop folding), unrolled for
-            a batch (a 4,096-variant batch on 2 devices: 198 against 317 ns per variant-step).
-            For reverse-mode gradients of a single run pass False: a 30 s log's gradient then
-            costs 3.8x the forward pass instead of 7.8x (``benchmarks/``), for 16 s of compile
-            instead of 11 s. Forward-mode Jacobians (``jax.jacfwd``) compile much faster looped.
+            a batch (faster per variant-step). For reverse-mode gradients of a single run pass
+            False (a cheaper gradient for a longer compile). Forward-mode Jacobians
+            (``jax.jacfwd``) compile much faster looped. The measurements:
+            ``benchmarks/README.md``, "Numbers behind the code's choices".
         observe: None, or ``(acc0, fn)`` to fold the states instead of keeping them: at every
             output ``acc, y = fn(acc, x)``, in order (x0 is not passed; start acc0 from it).
 

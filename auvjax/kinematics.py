@@ -40,8 +40,8 @@ def trig(phi, theta, psi) -> Trig:
     """sin/cos of the Bryant angles, evaluated once per derivative.
 
     For a batch (angles of shape (B,)), the trig goes through :func:`materialize`; for a single
-    state the boundary costs more than the duplicated scalar trig (one 30 s run: 132 ms with
-    it, 107 ms without), so it is left out.
+    state the boundary costs more than the duplicated scalar trig (``benchmarks/README.md``),
+    so it is left out.
     """
     a = jnp.stack(jnp.broadcast_arrays(phi, theta, psi))
     s, c = materialize(sincos, a) if a.ndim > 1 else sincos(a)
@@ -63,11 +63,11 @@ _PIO2 = {
 def sincos(x):
     """(sin x, cos x) by range reduction and two polynomials, within 2 ulp of libm.
 
-    XLA:CPU's sin and cos cost ~6 ns per float64 element each inside a loop, a quarter of a
-    batched RK4 step of this model (24 per step); this form costs ~2.3 ns for both (measured
-    in a 1,024-wide loop, 2-core machine). x = k pi/2 + r with |r| <= pi/4 (three-part pi/2,
-    accurate to |x| ~ 1e5 rad), then fdlibm's kernels for sin r and cos r and the quadrant of
-    k. Its derivative is the polynomials' (cos, -sin to ~1 ulp); k has zero derivative.
+    XLA:CPU's sin and cos inside a loop cost a large share of a batched RK4 step of this model
+    (24 per step); this form costs a fraction of that (``benchmarks/README.md``).
+    x = k pi/2 + r with |r| <= pi/4 (three-part pi/2, accurate to |x| ~ 1e5 rad), then
+    fdlibm's kernels for sin r and cos r and the quadrant of k. Its derivative is the
+    polynomials' (cos, -sin to ~1 ulp); k has zero derivative.
     """
     x = jnp.asarray(x)
     p1, p2, p3 = _PIO2[8 if x.dtype == jnp.float64 else 4]
@@ -89,11 +89,11 @@ def materialize(fn, *args):
     """fn(*args), computed once and stored, not re-computed inside each consumer.
 
     XLA:CPU fuses cheap producers into every consumer kernel, and treats sin/cos as cheap
-    enough to duplicate: the optimised HLO held 8.5x the trig written (performance.md). The
-    branches of a ``lax.cond`` are a fusion boundary, so the results are computed once. The
-    predicate (``probe == probe``) is true for every non-NaN probe and unknown to the compiler;
-    both branches are the same function, so whichever runs, the value (and its jit, vmap and
-    gradient) is exactly fn(*args).
+    enough to duplicate: the optimised HLO held several times the trig written (performance.md,
+    ``benchmarks/README.md``). The branches of a ``lax.cond`` are a fusion boundary, so the
+    results are computed once. The predicate (``probe == probe``) is true for every non-NaN
+    probe and unknown to the compiler; both branches are the same function, so whichever
+    runs, the value (and its jit, vmap and gradient) is exactly fn(*args).
     """
     probe = jnp.ravel(jax.tree_util.tree_leaves(args)[0])[0]
     return lax.cond(probe == probe, fn, fn, *args)

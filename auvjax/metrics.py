@@ -31,9 +31,8 @@ The metrics (:data:`METRICS`, in the order a sweep writes them):
   regenerated energy (V I < 0) counts negative.
 - ``peak_current`` [A]: max over thrusters and samples of |I_k|.
 
-The sampled figures converge with the output interval: measured on the seed's three runs,
-every metric at the default 0.01 s is within 6e-5 relative of its value from 1 ms samples
-(the turn's energy is the worst), and within 5e-3 at 0.1 s.
+The sampled figures converge with the output interval (``benchmarks/README.md``, "Numbers
+behind the code's choices", gives how fast on the seed's runs).
 """
 
 from __future__ import annotations

@@ -12,7 +12,8 @@ Methods. ``imex`` (:func:`auvjax.integrate.imex_step`: explicit in the vehicle, 
 implicit in the thrusters' Ua, Omega) has no stability limit from the thrusters, so its step is
 set by accuracy alone; it is the choice for single runs (simulate, fit), where a step of it
 costs about what an RK4 step does. ``rk4`` is the cheaper step in a large batch (sweeps and
-design: an IMEX batch step costs ~1.7x and compiles several times longer); its stability limit
+design: an IMEX batch step costs more and compiles several times longer,
+``benchmarks/README.md``); its stability limit
 |h lambda| <= 2.785 on the negative real axis, lambda the thrusters' fastest eigenvalue (the
 motor's Omega: eq. 18 with the load torque's slope, -157 1/s at 12 V), is kept with a margin of
 ``RK4_MARGIN``: h <= 2.785 / (RK4_MARGIN max |lambda|) over the probed run.

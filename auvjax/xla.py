@@ -4,18 +4,16 @@ XLA:CPU executes a while loop's body as a sequence of separate kernels ("thunks"
 512 bytes of buffers per body they are dispatched through a thread pool, at a few microseconds
 each, and the RK4 step of this model is ~100 kernels. XLA's
 ``xla_cpu_small_while_loop_byte_threshold`` instead compiles a loop whose buffers stay below
-the threshold into one kernel, loop and all. With it set high enough for every loop, measured
-on the 2-core machine: one 30 s run at 1 ms 75 ms instead of 100 ms; a batch of 1,024
-variants 431 instead of 911 ns per variant-step; the reverse-mode gradient of a 3 s log
-(checkpointed scan) 63 instead of 730 ms.
+the threshold into one kernel, loop and all. With it set high enough for every loop a single
+run, a batch and above all a reverse-mode gradient run several times faster
+(``benchmarks/README.md``, "Numbers behind the code's choices").
 
 The price is compile time for very large loop bodies: a reverse-mode gradient *without*
 ``jax.checkpoint`` on the step took minutes to compile, so :func:`auvjax.integrate.rollout`
 checkpoints its step by default.
 
-On several CPU devices (a sharded sweep) folded loops run one device after the other:
-4,096 variants on 2 devices took 358 ns per variant-step folded (1.00 cores busy) and 198 ns
-unfolded (1.99 cores busy), so :func:`unfold_loops` takes the option out again for them.
+On several CPU devices (a sharded sweep) folded loops run one device after the other (one
+core busy instead of two), so :func:`unfold_loops` takes the option out again for them.
 
 The option is process-wide and takes effect only before the JAX backend starts (the first
 array or computation). ``import auvjax`` changes nothing: the CLI's entry point applies it,

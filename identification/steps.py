@@ -4,10 +4,10 @@ The logs' voltages (each from its first row, the vehicle file's values, the firs
 the pose where logged, at rest otherwise) are run by :func:`auvjax.stepsize.choose_step`; the
 candidates divide the logs' common sample interval (then every sample reads a step exactly),
 or 20 ms when that interval is shorter than 5 ms. RK4 first (its step kept clear of the
-thrusters' stability limit): through the fit's forward-mode Jacobian an IMEX step costs about
-4x an RK4 step (the Newton solve's own derivatives), so IMEX (no stability limit from the
-thrusters) is taken only where its step is at least ``IMEX_GAIN`` times RK4's. Bench-mode logs
-(the held-thruster model, RK4 only) keep the fixed 2 ms step.
+thrusters' stability limit): through the fit's forward-mode Jacobian an IMEX step costs several
+RK4 steps (the Newton solve's own derivatives; ``benchmarks/README.md``), so IMEX (no
+stability limit from the thrusters) is taken only where its step is at least ``IMEX_GAIN``
+times RK4's. Bench-mode logs (the held-thruster model, RK4 only) keep the fixed 2 ms step.
 """
 
 from __future__ import annotations

@@ -224,8 +224,8 @@ class ExperimentModel:
 
     def _rollout(self, veh, x0, v_knots):
         """States (T, S) and step-start voltages of one run from its knot voltages. No
-        checkpointing: the reverse pass keeps every step's tangents (0.5 GB for a 30 s run)
-        and runs 3x faster than recomputing them."""
+        checkpointing: the reverse pass keeps every step's tangents (about half a GB for a
+        30 s run) rather than recomputing them, which was several times slower."""
         v_full = self.W_full @ v_knots
         xs, _ = integrate.rollout(veh, x0, v_full, self.W_half @ v_knots,
                                   jnp.asarray(self.dt), 1, checkpoint=False, stage_loop=True)

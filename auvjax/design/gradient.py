@@ -353,10 +353,10 @@ def _value(values, vehicle, x0, v_full, v_half, t_out, dt, *, paths, k, fn, thet
 def _forward_gradient(values, args, paths, k, fn, theta_limit):
     """(J, dJ/dvalues, code) by forward mode: one JVP per design variable (``lax.map``).
 
-    Reverse mode through this rollout measured 10-30 times slower per gradient for two
-    variables (30 s surge on 2 CPU cores: 0.74 s forward against 7-11 s reverse, with or
-    without ``checkpoint``) and ~50 s to compile, so forward mode is used; its cost grows
-    with the number of variables (one tangent rollout each) and needs no stored states.
+    Reverse mode through this rollout was an order of magnitude slower per gradient for a
+    few variables, and slow to compile (``benchmarks/README.md``), so forward mode is used;
+    its cost grows with the number of variables (one tangent rollout each) and needs no
+    stored states.
     """
     f = lambda p: _run_objective(p, *args, paths, k, fn, theta_limit)
 

@@ -218,8 +218,8 @@ def use_host_devices(n: int | None = None) -> int | None:
 
 def _default_block(platform: str, n_out: int, n_state: int, itemsize: int, n_variants: int,
                    keeps_states: bool = True) -> int:
-    """Variants per device per chunk: at most 1024 (2 CPU devices, 30 s surge, per device 128,
-    512, 1024, 2048 variants: 266, 250, 214, 198 ns per variant-step), within ~1 GB per device
+    """Variants per device per chunk: at most 1024 (larger blocks run faster per
+    variant-step, ``benchmarks/README.md``), within ~1 GB per device
     (with user metrics, ``keeps_states``, the states at the output interval and their
     reductions; else the speeds the folded metrics keep); the variants then shared out evenly
     over an even number of blocks (two devices, or one, finish together) so that the last
