@@ -493,7 +493,8 @@ def compile_ahead(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
                   settings: Settings | None = None):
     """Start compiling, in a thread, the linearisation that :func:`fit` with these arguments
     will run (its one compiled program: every evaluation is a linearisation); returns the
-    (started, daemon) thread.
+    started thread (not a daemon: a process that ends while it compiles, e.g. on an error
+    of the step choice, waits for it instead of aborting inside XLA).
 
     It is a module-level jit keyed by the problem's layout, so a later fit of the same
     layout finds it compiled (join the thread first, or the two compile side by side).
@@ -513,7 +514,7 @@ def compile_ahead(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
         except Exception:  # noqa: BLE001  the fit itself raises it, with its context
             pass
 
-    thread = threading.Thread(target=work, daemon=True)
+    thread = threading.Thread(target=work, daemon=False)
     thread.start()
     return thread
 

@@ -168,3 +168,27 @@ def test_ladder_divides_the_interval():
     for h in steps:
         assert abs(0.1 / h - round(0.1 / h)) < 1e-9
     assert stepsize.ladder(0.01)[0] == pytest.approx(0.01)
+
+
+@pytest.mark.slow
+def test_unreachable_tolerance_from_the_cli_exits_2_with_the_reason(tmp_path):
+    """``auvjax fit`` with a tolerance no step meets: one line naming the logs and the
+    target, exit status 2, nothing written, also while the fit's linearisation is still
+    compiling ahead in its thread (a process ending inside that compile must not abort)."""
+    import os
+    import subprocess
+    import sys
+
+    from auvjax.cli import main
+
+    assert main(["make-logs", "--out-dir", str(tmp_path), "--scenarios", "dive", "--quiet"]) == 0
+    log = tmp_path / "dive.csv"
+    out = subprocess.run([sys.executable, "-m", "auvjax.cli", "fit", "auviking", str(log),
+                          "--free", "drag.cd", "--tol", "1e-14", "--out", str(tmp_path / "f.toml")],
+                         capture_output=True, text=True,
+                         env={**os.environ, "AUVJAX_CACHE_DIR": ""})
+    assert out.returncode == 2, out.stderr[-2000:]
+    err = out.stderr.strip().splitlines()
+    assert err[-1].startswith(f"auvjax fit: error: {log}: no step down to ")
+    assert "meets the accuracy target (1e-14 m" in err[-1] and "terminate" not in out.stderr
+    assert not (tmp_path / "f.toml").exists()

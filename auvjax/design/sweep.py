@@ -400,7 +400,9 @@ class CompiledSweep:
 
     def __init__(self, key: tuple, job: Callable, background: bool):
         self.key, self._job, self._out = key, job, None
-        self._thread = threading.Thread(target=self._work, daemon=True) if background else None
+        # not a daemon: a process ending while it compiles (an error of the step choice) waits
+        # for it; a daemon thread killed inside XLA's compile aborts the process
+        self._thread = threading.Thread(target=self._work, daemon=False) if background else None
         if self._thread is None:
             self._work()
         else:
