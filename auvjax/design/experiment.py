@@ -465,7 +465,9 @@ class DesignObjective:
         def work(key, job):
             self._compiled[key] = job()
 
-        self._threads = [threading.Thread(target=work, args=kv, daemon=True)
+        # not daemons: a process ending while they compile waits (a daemon killed inside
+        # XLA's compile aborts the process)
+        self._threads = [threading.Thread(target=work, args=kv, daemon=False)
                          for kv in jobs.items()]
         for t in self._threads:
             t.start()
