@@ -301,14 +301,21 @@ def _scale(name):
     return 180 / math.pi if mt.METRICS[name][0] == "rad" else 1.0
 
 
-def _check_grid_figure(saved, png, sweep_file):
-    """Two varied fields: one heat map per metric, its cells the file's values (12 digits), in
-    degrees for angles; axes labelled by the fields, the colour bar by the metric and unit."""
+def _figure_of(saved, png, sweep_file):
+    """(panels, header, rows) of a saved sweep figure, after checking it went to ``png`` and
+    has one panel per metric in order."""
     fig, path = saved
     _, header, rows = sweep_file
     assert path == png
     panels = _metric_panels(fig)
     assert list(panels) == list(mt.METRICS)
+    return panels, header, rows
+
+
+def _check_grid_figure(saved, png, sweep_file):
+    """Two varied fields: one heat map per metric, its cells the file's values (12 digits), in
+    degrees for angles; axes labelled by the fields, the colour bar by the metric and unit."""
+    panels, header, rows = _figure_of(saved, png, sweep_file)
     h = np.array([float(r[1]) for r in rows])
     c = np.array([float(r[2]) for r in rows])
     ix, iy = np.searchsorted(np.unique(h), h), np.searchsorted(np.unique(c), c)
@@ -327,11 +334,7 @@ def _check_grid_figure(saved, png, sweep_file):
 def _check_line_figure(saved, png, sweep_file):
     """One varied field: each metric a line over the field's values, in increasing order (the
     non-finite values left out)."""
-    fig, path = saved
-    _, header, rows = sweep_file
-    assert path == png
-    panels = _metric_panels(fig)
-    assert list(panels) == list(mt.METRICS)
+    panels, header, rows = _figure_of(saved, png, sweep_file)
     h = np.array([float(r[1]) for r in rows])
     order = np.argsort(h)
     for name, ax in panels.items():

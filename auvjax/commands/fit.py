@@ -271,7 +271,7 @@ def run(args: argparse.Namespace) -> int:
     check_data(args, logs, space, elements, opts.noise, vehicle.n_thrusters)
     common.enable_compilation_cache()
     say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
-    method = choose_step(args, vehicle, logs, space, elements, say)
+    method = choose_step(args, opts, vehicle, logs, space, elements, say)
     result = run_fit(args, opts, vehicle, logs, method, say)
     written = write_outputs(args, result, truth)
     if not args.quiet:
@@ -318,7 +318,8 @@ def parse_options(args: argparse.Namespace) -> _Options:
     )
 
 
-def choose_step(args: argparse.Namespace, vehicle, logs, space, elements, say) -> str:
+def choose_step(args: argparse.Namespace, opts: _Options, vehicle, logs, space, elements,
+                say) -> str:
     """The fit's method; with --dt auto, the step chosen on the logs' inputs (set in
     ``args.dt``) and the memory check at that step."""
     if args.dt != "auto":
@@ -326,7 +327,7 @@ def choose_step(args: argparse.Namespace, vehicle, logs, space, elements, say) -
     from auvjax.stepsize import StepError, parse_tol
     from identification.steps import choose_fit_step
 
-    ahead = _compile_ahead(args, vehicle, logs)
+    ahead = _compile_ahead(args, opts, vehicle, logs)
     try:
         args.dt, method, _ = choose_fit_step(vehicle, logs, parse_tol(args.tol), say)
     except StepError as exc:
@@ -340,7 +341,7 @@ def choose_step(args: argparse.Namespace, vehicle, logs, space, elements, say) -
     return method
 
 
-def _compile_ahead(args, vehicle, logs):
+def _compile_ahead(args, opts: _Options, vehicle, logs):
     """((dt, method) guessed, thread): the fit's programs for the first step the choice tries,
     compiled while it probes (one core each); None where it probes nothing (bench logs)."""
     from identification.fit import compile_ahead
@@ -349,7 +350,6 @@ def _compile_ahead(args, vehicle, logs):
     dt = first_candidate(logs)
     if dt is None:
         return None
-    opts = parse_options(args)
     thread = compile_ahead(vehicle, logs, args.free, tie=args.tie, bounds=opts.bounds,
                            transforms=opts.transforms, noise=opts.noise,
                            settings=fit_settings(args, opts, dt, "rk4"))

@@ -203,12 +203,8 @@ def _plan(args) -> int:
     res = optimize_inputs(em, tank, ps, progress=say)
     runs, standard = _plan_scenarios(res, grid, tank, ps, vehicle)
     say("predicting the plan and the standard manoeuvres with the fit's own information")
-    plan_pred, std_pred = _predict_both(args, vehicle, em, runs, standard)
-    if ps.spread > 0:
-        say(f"and the plan at every free value x (1 -+ {ps.spread:g})")
-        corners = _predict_corners(args, vehicle, em, runs, ps.spread)
-    else:
-        corners = []
+    plan_pred, std_pred, corners = _predictions(args, vehicle, em, runs, standard, ps.spread,
+                                                say)
     _write_plan(args, vehicle, tank, grid, ps, res, runs, standard, plan_pred, std_pred,
                 corners)
     if not args.quiet:
@@ -238,32 +234,30 @@ def _plan_scenarios(res, grid, tank, ps, vehicle):
     return runs, standard
 
 
-def _predict_both(args, vehicle, em, runs, standard):
-    from auvjax.design.planning import predict
-
-    kw = dict(tie=args.tie or None, rse_threshold=args.rse_threshold,
-              corr_threshold=args.corr_threshold)
-    return (predict(vehicle, runs, args.free, em.suite, **kw),
-            predict(vehicle, standard, args.free, em.suite, **kw))
-
-
-def _predict_corners(args, vehicle, em, runs, spread: float):
-    """The plan's prediction with every free value x (1 - spread) and x (1 + spread): the
-    range its standard errors span when the truth is that far from the planning values."""
+def _predictions(args, vehicle, em, runs, standard, spread: float, say):
+    """(plan, standard, corners): the predictions of the plan's runs and of the standard
+    manoeuvres at the vehicle file's values, and of the plan's runs with every free value
+    x (1 - spread) and x (1 + spread) (the range its standard errors span when the truth is
+    that far away; none when spread is 0)."""
     import numpy as np
 
     from auvjax.design.planning import predict
     from auvjax.vehicle import set_values
 
-    space = em.space
-    vals = np.asarray(space.values(space.theta0()))
-    out = []
-    for f in (1.0 - spread, 1.0 + spread):
-        truth = {q: float(vals[i] * f) for i, p in enumerate(space.params) for q in p.paths}
-        out.append(predict(set_values(vehicle, truth), runs, args.free, em.suite,
-                           tie=args.tie or None, rse_threshold=args.rse_threshold,
-                           corr_threshold=args.corr_threshold))
-    return out
+    def at(veh, scenarios):
+        return predict(veh, scenarios, args.free, em.suite, tie=args.tie or None,
+                       rse_threshold=args.rse_threshold, corr_threshold=args.corr_threshold)
+
+    plan_pred, std_pred = at(vehicle, runs), at(vehicle, standard)
+    corners = []
+    if spread > 0:
+        say(f"and the plan at every free value x (1 -+ {spread:g})")
+        space = em.space
+        vals = np.asarray(space.values(space.theta0()))
+        for f in (1.0 - spread, 1.0 + spread):  # the values themselves, not via theta
+            corner = {q: float(vals[i] * f) for i, p in enumerate(space.params) for q in p.paths}
+            corners.append(at(set_values(vehicle, corner), runs))
+    return plan_pred, std_pred, corners
 
 
 def _write_plan(args, vehicle, tank, grid, ps, res, runs, standard, plan_pred, std_pred,
