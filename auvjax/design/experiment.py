@@ -293,7 +293,9 @@ class PlanSettings:
         iterations: sweeps of block-coordinate descent (an Adam step on each run's knots);
             0 keeps the best random starts.
         starts: random designs screened per run (their criterion and penalty, no gradient).
-        learning_rate: Adam's step in the knots' free values (V = vmax tanh a).
+        learning_rate: Adam's first step in the knots' free values (V = vmax tanh a).
+        max_learning_rate: the largest it grows to (x 1.2 after each step that lowers the
+            objective; halved after one that does not).
         attitude_limit_deg: the largest |roll| and |pitch| allowed on the path.
         robust: coefficient draws the criterion is averaged over (0: the planning values).
         spread: the draws' relative spread: log-uniform within x/(1 + spread), and the
@@ -309,6 +311,7 @@ class PlanSettings:
     iterations: int = 60
     starts: int = 8
     learning_rate: float = 0.05
+    max_learning_rate: float = 0.4
     attitude_limit_deg: float = 30.0
     robust: int = 0
     spread: float = 0.3
@@ -327,6 +330,9 @@ class PlanSettings:
         if self.iterations < 0:
             raise UserError(f"--iterations: must be >= 0 (0: the best random start), got "
                             f"{self.iterations}")
+        if not 0 < self.learning_rate <= self.max_learning_rate:
+            raise UserError(f"learning rates: need 0 < learning_rate <= max_learning_rate, got "
+                            f"{self.learning_rate!r} and {self.max_learning_rate!r}")
         if self.robust < 0 or self.constraint_draws < 0:
             raise UserError("--robust and the constraint draws must be >= 0")
         if not 0 <= self.spread < 1:
@@ -489,10 +495,11 @@ class DesignObjective:
 class _Adam:
     """Adam on one run's knots (state kept between the visits of block-coordinate descent),
     with a step that must lower the objective: a trial step that does not is refused and the
-    run's step size halves (it grows by 1.2 after a step that does, up to the initial one)."""
+    run's step size halves (it grows by 1.2 after a step that does, up to ``lr_max``)."""
 
-    def __init__(self, a, lr):
-        self.a, self.lr, self.lr_max = a, lr, lr
+    def __init__(self, a, lr, lr_max=None):
+        self.a, self.lr = a, lr
+        self.lr_max = lr if lr_max is None else lr_max
         self.m = jnp.zeros_like(a)
         self.v = jnp.zeros_like(a)
         self.i = 0
@@ -587,7 +594,7 @@ def _descend(obj, ps, A, S, prior, mu, progress):
     """Block-coordinate descent from the screened runs: (the best knots that keep every
     constraint, or the last ones if none did; the history; the final penalty weight)."""
     P = prior.shape[0]
-    opt = [_Adam(a, ps.learning_rate) for a in A]
+    opt = [_Adam(a, ps.learning_rate, ps.max_learning_rate) for a in A]
     history = []
     best = (math.inf, list(A))
     for it in range(1, ps.iterations + 1):
