@@ -128,6 +128,22 @@ def test_criteria_and_relative_errors_on_a_known_information():
     assert np.isinf(ex.relative_std_errors(sing)[1])
 
 
+def test_adam_step_grows_to_its_cap_and_halves_on_refusal():
+    """A step that lowers the objective lets the next one be 1.2x longer, up to the cap (the
+    planner's slow progress at a fixed 0.05 came from never growing); a refused one halves."""
+    opt = ex._Adam(jnp.zeros(3), 0.05, 0.4)
+    lrs = []
+    for _ in range(14):
+        a, state = opt.trial(jnp.ones(3))
+        opt.accept(a, state)
+        lrs.append(opt.lr)
+    assert lrs[0] == pytest.approx(0.06) and lrs[-1] == 0.4
+    assert all(x <= y for x, y in zip(lrs, lrs[1:], strict=False))
+    opt.refuse()
+    assert opt.lr == 0.2
+    assert ex._Adam(jnp.zeros(3), 0.05).lr_max == 0.05  # no cap given: the first step's
+
+
 def test_tank_box_and_margins():
     tank = ex.parse_tank("20x8x4", "5,4,1", margin=0.5)
     np.testing.assert_allclose(tank.box(), [[-4.5, 14.5], [-3.5, 3.5], [-0.5, 2.5]])
@@ -151,6 +167,8 @@ def test_settings_and_grid_are_checked():
         ex.PlanSettings(runs=0).check()
     with pytest.raises(UserError, match="spread"):
         ex.PlanSettings(spread=1.2).check()
+    with pytest.raises(UserError, match="max_learning_rate"):
+        ex.PlanSettings(learning_rate=0.5, max_learning_rate=0.4).check()
     with pytest.raises(UserError, match="knot-dt"):
         ex.InputGrid(30.0, 7.0, 12.0, 3).check()
     with pytest.raises(UserError, match="vmax"):
@@ -253,17 +271,21 @@ def test_report_says_why_a_coefficient_is_not_reached():
     corr = np.array([[1.0, 0.2, -0.6, 0.0], [0.2, 1.0, 0.1, 0.0], [-0.6, 0.1, 1.0, 0.3],
                      [0.0, 0.0, 0.3, 1.0]])
     result = NS(attitude=np.array([[1.8, 2.1], [4.8, 5.4]]))
-    nr = not_reached(NS(estimates=est, correlation=corr), veh, result, 30.0)
+    nr = not_reached(NS(estimates=est, correlation=corr, alone=(0.05, 0.05, 0.003, 0.03)),
+                     veh, result, 30.0)
     assert [d["name"] for d in nr] == ["drag.rotational[0]", "drag.rotational[1]",
                                        "drag.rotational[2]"]
     roll, pitch, yaw = (d["reason"] for d in nr)
     assert roll.startswith("relative std error 7.5% > 2%; most correlated with drag.cd[0] (-0.60)")
+    assert ("with every other coefficient known the runs would give it 5% (the correlations "
+            "with the others multiply its error by 1.5, the rest") in roll
+    assert "multiply its error by 1," in yaw
     assert "at most 4.8 deg of roll of the 30 deg limit" in roll
     assert "no thruster has a moment arm about the body's roll axis" in roll
     assert "most correlated with drag.rotational[0] (+0.20)" in pitch
     assert "at most 5.4 deg of pitch" in pitch and "moment arm about the body's pitch" in pitch
-    assert yaw.endswith("most correlated with drag.cd[0] (+0.30); the thrusters' largest "
-                        "moment arm about that axis is 0.25 m")
+    assert yaw.startswith("relative std error 3% > 2%; most correlated with drag.cd[0] (+0.30)")
+    assert yaw.endswith("the thrusters' largest moment arm about that axis is 0.25 m")
 
 
 def test_plan_command_refuses_bad_input_before_compute(suite_file, tmp_path, capsys):

@@ -69,6 +69,14 @@ def test_predicted_standard_errors_are_what_the_fit_reports(fitted):
         assert 0.75 <= e.std_error / p.std_error <= 1.35, (e.name, e.std_error, p.std_error)
     assert np.isfinite(pr.log_det) and pr.trace_cov > 0
     assert pr.worst_rse == max(e.relative_std_error for e in pr.estimates)
+    # with the other coefficients known: never worse than jointly, and what a prediction
+    # that frees that coefficient alone gives (the same runs, initial states still free)
+    for e, a in zip(pr.estimates, pr.alone, strict=True):
+        assert 0 < a <= e.relative_std_error * (1 + 1e-9), e.name
+    one = predict(result.vehicle, runs, "thrusters.port.gamma", load_sensors("full"))
+    assert one.estimates[0].relative_std_error == pytest.approx(
+        pr.alone[3], rel=1e-6)
+    assert one.alone[0] == pytest.approx(one.estimates[0].relative_std_error, rel=1e-9)
     # more of the same runs: the information adds (twice the runs, half the covariance)
     pr2 = predict(result.vehicle, runs + runs, FREE, load_sensors("full"))
     for a, b in zip(pr.estimates, pr2.estimates, strict=True):

@@ -25,10 +25,12 @@ def _criteria(pr) -> dict:
 
 
 def _parameters(pr) -> dict:
+    alone = getattr(pr, "alone", ()) or (None,) * len(pr.estimates)
     return {e.name: {"value": e.value, "predicted_std_error": _num(e.std_error),
                      "predicted_relative_std_error": _num(e.relative_std_error),
+                     "predicted_relative_std_error_alone": None if a is None else _num(a),
                      "identifiable": e.identifiable, "reasons": list(e.reasons)}
-            for e in pr.estimates}
+            for e, a in zip(pr.estimates, alone, strict=True)}
 
 
 _AXES = ("roll", "pitch", "yaw")
@@ -55,6 +57,13 @@ def _why(i: int, plan_pred, vehicle=None, result=None, limit_deg=None) -> list[s
         row = np.where(np.arange(corr.shape[0]) == i, 0.0, np.abs(corr[i]))
         j = int(np.argmax(row))
         out.append(f"most correlated with {plan_pred.estimates[j].name} ({corr[i, j]:+.2f})")
+        if getattr(plan_pred, "alone", ()):
+            a = plan_pred.alone[i]
+            if math.isfinite(a) and a > 0:
+                out.append(f"with every other coefficient known the runs would give it "
+                           f"{_pct(a)} (the correlations with the others multiply its error "
+                           f"by {est.relative_std_error / a:.3g}, the rest is how little the "
+                           "runs excite it)")
     if vehicle is not None and est.name.startswith("drag.rotational[") and result is not None:
         axis = int(est.name[len("drag.rotational["):-1])
         arm = _authority(vehicle, axis)
@@ -148,15 +157,17 @@ def report_markdown(rep: dict, figures: Sequence[str], command: str) -> str:
          "velocities free), against the standard manoeuvres "
          f"({', '.join(rep['standard']['runs'])}) with the same sensors and total duration:",
          "", f"| coefficient | value | plan | plan, values x (1 -+ {rep['spread']:g}) | "
-         "standard | plan identifiable | standard identifiable |",
-         "| --- | ---: | ---: | ---: | ---: | --- | --- |"]
+         "plan, other coefficients known | standard | plan identifiable | "
+         "standard identifiable |",
+         "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
     sp = rep["standard"]["parameters"]
     for name, p in rep["plan"]["parameters"].items():
         q = sp[name]
         lo, hi = p.get("predicted_relative_std_error_range", [None, None])
         band = "n/a" if lo is None else f"{_pct(lo)}-{_pct(hi)}"
         L.append(f"| {name} | {p['value']:.4g} | {_pct(p['predicted_relative_std_error'])} | "
-                 f"{band} | {_pct(q['predicted_relative_std_error'])} | "
+                 f"{band} | {_pct(p.get('predicted_relative_std_error_alone'))} | "
+                 f"{_pct(q['predicted_relative_std_error'])} | "
                  f"{'yes' if p['identifiable'] else 'no'} | "
                  f"{'yes' if q['identifiable'] else 'no'} |")
     pc, sc = rep["plan"]["criteria"], rep["standard"]["criteria"]

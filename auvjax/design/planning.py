@@ -54,6 +54,10 @@ class Prediction:
         worst_rse: the largest relative standard error.
         samples: logged samples the runs give; duration: their total length [s].
         dt, method: the step the runs were simulated and linearised with.
+        alone: per free value, the relative standard error the runs would give it if every
+            other free coefficient were known (the initial states still fitted): how much of
+            its error is correlation with the others (alone << joint) and how much the runs'
+            excitation (alone close to joint).
     """
 
     estimates: tuple
@@ -65,6 +69,7 @@ class Prediction:
     duration: float
     dt: float
     method: str
+    alone: tuple = ()
 
     def estimate(self, name: str) -> ParameterEstimate:
         return next(e for e in self.estimates if e.name == name)
@@ -122,6 +127,7 @@ def predict(vehicle: Vehicle, scenarios: Sequence[Scenario], free, suite: Mappin
     corr = correlation(cov)[:P, :P]
     estimates = tuple(judge(prm, values[i], se[i], corr, i, space.names, rse_threshold,
                             corr_threshold) for i, prm in enumerate(space.params))
+    alone = tuple(_alone(A, i, P, values[i], space.derivatives(z[:P])[i]) for i in range(P))
     finite = bool(np.all(np.isfinite(cov_p)))
     if finite:
         sign, logdet_cov = np.linalg.slogdet(cov_p)
@@ -134,4 +140,13 @@ def predict(vehicle: Vehicle, scenarios: Sequence[Scenario], free, suite: Mappin
         worst_rse=max(e.relative_std_error for e in estimates),
         samples=int(sum(int(np.count_nonzero(~np.isnan(y))) for lg in logs
                         for y in lg.channels.values())),
-        duration=float(sum(sc.duration for sc in scenarios)), dt=fit_dt, method=fit_method)
+        duration=float(sum(sc.duration for sc in scenarios)), dt=fit_dt, method=fit_method,
+        alone=alone)
+
+
+def _alone(A: np.ndarray, i: int, P: int, value: float, derivative) -> float:
+    """Coefficient i's relative standard error from the information A with the other P - 1
+    coefficients known: the block of i and the nuisance (rows P onwards) inverted."""
+    keep = [i, *range(P, A.shape[0])]
+    se = abs(float(derivative)) * math.sqrt(covariance(A[np.ix_(keep, keep)])[0, 0])
+    return se / abs(value) if value != 0 else math.inf
