@@ -89,8 +89,9 @@ def fit_design(vehicle, truth_values, runs, free, suite, tank, rng, folder: Path
 
 
 def compare(entry: dict, predicted: dict, truth: dict, space) -> dict:
-    """Per coefficient: (fitted - true) / fitted se, fitted se / predicted se (the plan's
-    prediction, at the planning values), and fitted se / the se predicted at the truth."""
+    """Per coefficient: (fitted - true) / fitted se and / predicted se (the plan's prediction,
+    at the planning values), fitted se / predicted se, and fitted se / the se predicted at
+    the truth."""
     out = {}
     for p in space.params:
         e = entry["estimates"][p.name]
@@ -99,6 +100,7 @@ def compare(entry: dict, predicted: dict, truth: dict, space) -> dict:
         at_truth = entry["predicted_at_truth"][p.name]
         se = e["std_error"]
         out[p.name] = {"error_over_se": (e["value"] - true) / se if se else math.inf,
+                       "error_over_predicted": (e["value"] - true) / pred if pred else math.inf,
                        "se_over_predicted": se / pred if pred else math.inf,
                        "se_over_predicted_at_truth": se / at_truth if at_truth else math.inf}
         lo, hi = predicted[p.name].get("predicted_std_error_range") or (None, None)
@@ -170,21 +172,27 @@ def summarise(doc: dict) -> str:
         names = list(entries[0]["compare"])
         conv = sum(e["converged"] for e in entries)
         lines += [f"{design}: {conv}/{len(entries)} fits converged", "",
-                  "| coefficient | max abs error/se | se/predicted (min-max) "
-                  "| se/predicted at the truth (min-max) |",
-                  "| --- | ---: | ---: | ---: |"]
+                  "| coefficient | max abs error/se | max abs error/predicted se "
+                  "| se/predicted (min-max) | se/predicted at the truth (min-max) |",
+                  "| --- | ---: | ---: | ---: | ---: |"]
         for n in names:
             err = [abs(e["compare"][n]["error_over_se"]) for e in entries]
+            errp = [abs(e["compare"][n]["error_over_predicted"]) for e in entries]
             rat = [e["compare"][n]["se_over_predicted"] for e in entries]
             at = [e["compare"][n]["se_over_predicted_at_truth"] for e in entries]
-            lines.append(f"| {n} | {max(err):.2f} | {min(rat):.2f}-{max(rat):.2f} "
-                         f"| {min(at):.2f}-{max(at):.2f} |")
+            lines.append(f"| {n} | {max(err):.2f} | {max(errp):.2f} "
+                         f"| {min(rat):.2f}-{max(rat):.2f} | {min(at):.2f}-{max(at):.2f} |")
+        errp = [abs(e["compare"][n]["error_over_predicted"]) for e in entries for n in names]
+        lines.append(f"\nerrors within 3 predicted se (at the planning values): "
+                     f"{sum(x <= 3 for x in errp)} of {len(errp)} (largest {max(errp):.2f})")
         rng = [e["compare"][n].get("se_over_predicted_range") for e in entries for n in names]
         if all(r is not None for r in rng):
             inside = sum(r == 1.0 for r in rng)
+            within = sum(1 / 1.5 <= r <= 1.5 for r in rng)
             lines.append(f"\nfitted se inside the plan's predicted range (values x (1 -+ "
                          f"spread)): {inside} of {len(rng)}; outside it by a factor "
-                         f"{min(rng):.2f}-{max(rng):.2f}")
+                         f"{min(rng):.2f}-{max(rng):.2f}; within 1.5x of the range: "
+                         f"{within} of {len(rng)}")
         margins = [m for e in entries for m in e["margins_m"]]
         if margins:
             lines.append(f"\nleast tank margin over every run and truth: {min(margins):.2f} m")
