@@ -267,15 +267,21 @@ def test_report_says_why_a_coefficient_is_not_reached():
               reasons=("relative std error 5% > 2%",)),
            NS(name="drag.cd[0]", relative_std_error=0.003, identifiable=True, reasons=()),
            NS(name="drag.rotational[2]", relative_std_error=0.03, identifiable=False,
-              reasons=("relative std error 3% > 2%",))]
-    corr = np.array([[1.0, 0.2, -0.6, 0.0], [0.2, 1.0, 0.1, 0.0], [-0.6, 0.1, 1.0, 0.3],
-                     [0.0, 0.0, 0.3, 1.0]])
-    result = NS(attitude=np.array([[1.8, 2.1], [4.8, 5.4]]))
-    nr = not_reached(NS(estimates=est, correlation=corr, alone=(0.05, 0.05, 0.003, 0.03)),
-                     veh, result, 30.0)
+              reasons=("relative std error 3% > 2%",)),
+           NS(name="thrusters.vertical.gamma", relative_std_error=0.031, identifiable=False,
+              reasons=("relative std error 3.1% > 2%",))]
+    corr = np.array([[1.0, 0.2, -0.6, 0.0, 0.0], [0.2, 1.0, 0.1, 0.0, 0.0],
+                     [-0.6, 0.1, 1.0, 0.3, 0.0], [0.0, 0.0, 0.3, 1.0, 0.0],
+                     [0.0, 0.0, 0.0, 0.0, 1.0]])
+    result = NS(attitude=np.array([[1.8, 2.1], [4.8, 5.4]]), times=np.arange(0.0, 31.0, 2.5))
+    nr = not_reached(NS(estimates=est, correlation=corr,
+                        alone=(0.05, 0.05, 0.003, 0.03, 0.03)), veh, result, 30.0)
     assert [d["name"] for d in nr] == ["drag.rotational[0]", "drag.rotational[1]",
-                                       "drag.rotational[2]"]
-    roll, pitch, yaw = (d["reason"] for d in nr)
+                                       "drag.rotational[2]", "thrusters.vertical.gamma"]
+    roll, pitch, yaw, gamma = (d["reason"] for d in nr)
+    assert gamma.endswith("on 2.5 s knots the inputs change slowly: finer knots (--knot-dt) "
+                          "excite it more")
+    assert "knots" not in roll + pitch + yaw
     assert roll.startswith("relative std error 7.5% > 2%; most correlated with drag.cd[0] (-0.60)")
     assert ("with every other coefficient known the runs would give it 5% (the correlations "
             "with the others multiply its error by 1.5, the rest") in roll

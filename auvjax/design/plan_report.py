@@ -77,6 +77,11 @@ def _why(i: int, plan_pred, vehicle=None, result=None, limit_deg=None) -> list[s
                        "its coupling with the other motions")
         else:
             out.append(f"the thrusters' largest moment arm about that axis is {arm:.3g} m")
+    if est.name.endswith(".gamma") and result is not None and len(result.times) > 1:
+        knot = float(result.times[1] - result.times[0])
+        out.append(f"gamma (the duct water's inertia) shows only in how Ua follows a change of "
+                   f"voltage, and on {knot:.3g} s knots the inputs change slowly: finer knots "
+                   "(--knot-dt) excite it more")
     return out
 
 
