@@ -240,7 +240,7 @@ def test_report_ranges_span_the_planning_values_and_the_corners():
     def pred(se):
         return NS(estimates=[NS(name=n, value=1.0, std_error=s, relative_std_error=s,
                                 identifiable=True, reasons=())
-                             for n, s in zip("ab", se, strict=True)])
+                             for n, s in zip("ab", se, strict=True)], alone=())
 
     at, lo, hi = pred([0.02, 0.5]), pred([0.01, 0.7]), pred([0.03, 0.4])
     got = _with_range(_parameters(at), at, [lo, hi])

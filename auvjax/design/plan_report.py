@@ -25,7 +25,7 @@ def _criteria(pr) -> dict:
 
 
 def _parameters(pr) -> dict:
-    alone = getattr(pr, "alone", ()) or (None,) * len(pr.estimates)
+    alone = pr.alone or (None,) * len(pr.estimates)
     return {e.name: {"value": e.value, "predicted_std_error": _num(e.std_error),
                      "predicted_relative_std_error": _num(e.relative_std_error),
                      "predicted_relative_std_error_alone": None if a is None else _num(a),
@@ -57,7 +57,7 @@ def _why(i: int, plan_pred, vehicle=None, result=None, limit_deg=None) -> list[s
         row = np.where(np.arange(corr.shape[0]) == i, 0.0, np.abs(corr[i]))
         j = int(np.argmax(row))
         out.append(f"most correlated with {plan_pred.estimates[j].name} ({corr[i, j]:+.2f})")
-        if getattr(plan_pred, "alone", ()):
+        if plan_pred.alone:
             a = plan_pred.alone[i]
             if math.isfinite(a) and a > 0:
                 out.append(f"with every other coefficient known the runs would give it "

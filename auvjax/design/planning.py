@@ -123,11 +123,12 @@ def predict(vehicle: Vehicle, scenarios: Sequence[Scenario], free, suite: Mappin
     cov_p = cov[:P, :P]
     se_theta = np.sqrt(np.diag(cov_p))
     values = np.asarray(space.values(z[:P]))
-    se = np.abs(np.asarray(space.derivatives(z[:P]))) * se_theta
+    dvalue = np.abs(np.asarray(space.derivatives(z[:P])))  # d value / d fitted variable
+    se = dvalue * se_theta
     corr = correlation(cov)[:P, :P]
     estimates = tuple(judge(prm, values[i], se[i], corr, i, space.names, rse_threshold,
                             corr_threshold) for i, prm in enumerate(space.params))
-    alone = tuple(_alone(A, i, P, values[i], space.derivatives(z[:P])[i]) for i in range(P))
+    alone = tuple(_alone(A, i, P, values[i], dvalue[i]) for i in range(P))
     finite = bool(np.all(np.isfinite(cov_p)))
     if finite:
         sign, logdet_cov = np.linalg.slogdet(cov_p)
@@ -144,9 +145,10 @@ def predict(vehicle: Vehicle, scenarios: Sequence[Scenario], free, suite: Mappin
         alone=alone)
 
 
-def _alone(A: np.ndarray, i: int, P: int, value: float, derivative) -> float:
+def _alone(A: np.ndarray, i: int, P: int, value: float, dvalue: float) -> float:
     """Coefficient i's relative standard error from the information A with the other P - 1
-    coefficients known: the block of i and the nuisance (rows P onwards) inverted."""
+    coefficients known: the block of i and the nuisance (rows P onwards) inverted; dvalue:
+    |d value / d fitted variable|."""
     keep = [i, *range(P, A.shape[0])]
-    se = abs(float(derivative)) * math.sqrt(covariance(A[np.ix_(keep, keep)])[0, 0])
+    se = float(dvalue) * math.sqrt(covariance(A[np.ix_(keep, keep)])[0, 0])
     return se / abs(value) if value != 0 else math.inf
