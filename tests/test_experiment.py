@@ -83,6 +83,69 @@ def test_knots_and_interpolation(model):
                                    atol=1e-12)
 
 
+def _free_rocking_frequency(veh, axis, seconds=20.0, dt=0.01):
+    """The angular frequency of the simulator's free roll (axis 0) or pitch (1) from 1 deg,
+    rotational drag off, from its zero crossings."""
+    import dataclasses
+
+    from auvjax import integrate
+
+    veh = dataclasses.replace(veh, drag=dataclasses.replace(
+        veh.drag, rotational=jnp.zeros(3)))
+    n = int(round(seconds / dt))
+    x0 = jnp.zeros(st.size(veh.n_thrusters)).at[st.ANGLES.start + axis].set(np.radians(1.0))
+    volts = jnp.zeros((n + 1, veh.n_thrusters))
+    xs, _ = integrate.rollout(veh, x0, volts, volts[:-1], jnp.asarray(dt), 1)
+    a = np.asarray(xs)[:, st.ANGLES.start + axis]
+    t = np.arange(len(a)) * dt
+    i = np.nonzero(np.sign(a[1:]) != np.sign(a[:-1]))[0]
+    tz = t[i] - a[i] * dt / (a[i + 1] - a[i])  # linear interpolation to the crossing
+    return np.pi / np.mean(np.diff(tz))
+
+
+def test_modal_frequencies_are_the_simulators_free_rocking():
+    """The natural frequencies the modal starts use: sqrt(B h / (I + added)) by hand for
+    AUViking (h = 2 cm), and the frequencies of the simulator's own free roll and pitch."""
+    veh = load_vehicle("auviking")
+    w = ex.modal_frequencies(veh)
+    np.testing.assert_allclose(w, [np.sqrt(313.92 * 0.02 / (0.58376 + 2.6775)),
+                                   np.sqrt(313.92 * 0.02 / (1.00699 + 3.6615))], rtol=1e-12)
+    for axis in (0, 1):
+        np.testing.assert_allclose(_free_rocking_frequency(veh, axis), w[axis], rtol=2e-3)
+    level = set_values(veh, {"body.center_of_buoyancy[2]": 0.0})
+    assert ex.modal_frequencies(level).size == 0  # no restoring moment: no modal starts
+
+
+def test_modal_design_rocks_at_a_natural_frequency():
+    """A modal start: a steady part plus one sine per thruster at the same frequency (within
+    x 0.8..1.05 of a natural one), |V| <= 0.96 vmax, a small steady part for the vertical
+    thruster."""
+    veh = load_vehicle("auviking")
+    grid = ex.InputGrid(30.0, 0.25, 12.0, 3)
+    freqs = ex.modal_frequencies(veh)
+    dirs = np.stack([np.asarray(t.direction) for t in veh.thrusters])
+    rng = np.random.default_rng(4)
+    t = grid.times
+    for _ in range(6):
+        v = np.asarray(grid.volts(ex._modal_design(rng, grid, freqs, dirs)))[1:]
+        assert v.shape == (grid.n_knots - 1, 3)
+        assert np.all(np.abs(v) <= 0.96 * grid.vmax + 1e-9)
+        # the frequency that a steady part plus a sine fits best, by a scan
+        scan = np.linspace(0.5, 2.0, 301)
+        res = []
+        for w in scan:
+            B = np.stack([np.ones_like(t[1:]), np.sin(w * t[1:]), np.cos(w * t[1:])], axis=1)
+            unclipped = np.all(np.abs(v) < 0.96 * grid.vmax - 1e-6, axis=1)
+            c, *_ = np.linalg.lstsq(B[unclipped], v[unclipped], rcond=None)
+            res.append(np.sum((B[unclipped] @ c - v[unclipped]) ** 2))
+        w_fit = scan[int(np.argmin(res))]
+        assert min(abs(w_fit / f - np.clip(w_fit / f, 0.8, 1.05)) for f in freqs) < 0.01
+        B = np.stack([np.ones_like(t[1:]), np.sin(w_fit * t[1:]), np.cos(w_fit * t[1:])], 1)
+        ok = np.all(np.abs(v) < 0.96 * grid.vmax - 1e-6, axis=1)
+        c, *_ = np.linalg.lstsq(B[ok], v[ok], rcond=None)
+        assert abs(c[0, 2]) <= 0.125 * grid.vmax + 0.05  # the vertical thruster's steady part
+
+
 SMALL_TANK = dict(text="2x1.2x1.2", margin=0.3)
 SETTINGS = dict(runs=2, iterations=12, starts=3, constraint_draws=1, seed=2)
 
@@ -98,23 +161,45 @@ def objective(model):
 def test_design_gradient_matches_finite_differences(model, objective):
     """d(criterion + penalty)/d(knots) of one run, with another run's information held, by
     reverse mode over the simulator's forward-mode sensitivities, against central
-    differences of the screening value (a separate, forward-only program)."""
+    differences of the screening value (a separate, forward-only program); with and without
+    the verdict term (active here: a 6 s run leaves most errors far above 1.8%)."""
     P = model.space.n
     F_rest = jnp.eye(P) + objective.screen(design(model, 7), jnp.zeros((P, P)), 10.0)[3]
     a = design(model, 5) * 2.0  # large voltages: the path leaves the small tank (penalty on)
     mu = 10.0
-    (val, (c, p, vmax, S)), g = objective.gradient(a, F_rest, mu)
-    assert float(p) > 0 and float(vmax) > 0
-    g = np.asarray(g)
-    assert np.all(np.isfinite(g)) and np.abs(g).max() > 1e-3
-    h = 1e-5
-    for idx in [(0, 0), (1, 2), (2, 1)]:
-        e = np.zeros(a.shape)
-        e[idx] = h
-        fd = (float(objective.screen(a + e, F_rest, mu)[0])
-              - float(objective.screen(a - e, F_rest, mu)[0])) / (2 * h)
-        assert fd == pytest.approx(g[idx], rel=1e-4, abs=1e-6)
-    assert float(val) == pytest.approx(float(objective.screen(a, F_rest, mu)[0]), rel=1e-12)
+    vals = {}
+    for aim in (False, True):
+        (val, (c, p, vmax, S)), g = objective.gradient(a, F_rest, mu, aim=aim)
+        assert float(p) > 0 and float(vmax) > 0
+        g = np.asarray(g)
+        assert np.all(np.isfinite(g)) and np.abs(g).max() > 1e-3
+        h = 1e-5
+        for idx in [(0, 0), (1, 2), (2, 1)]:
+            e = np.zeros(a.shape)
+            e[idx] = h
+            fd = (float(objective.screen(a + e, F_rest, mu, aim=aim)[0])
+                  - float(objective.screen(a - e, F_rest, mu, aim=aim)[0])) / (2 * h)
+            assert fd == pytest.approx(g[idx], rel=1e-4, abs=1e-6)
+        assert float(val) == pytest.approx(float(objective.screen(a, F_rest, mu, aim=aim)[0]),
+                                           rel=1e-12)
+        vals[aim] = float(val)
+    excess = float(ex.verdict_excess(F_rest + S, 0.018, 0.9))
+    assert excess > 1.0
+    assert vals[True] - vals[False] == pytest.approx(10.0 * excess, rel=1e-9)
+
+
+def test_verdict_excess_on_a_known_covariance():
+    """The distance from the fit's verdict, by hand: relative errors 1% and 3.6% (aim 1.8%:
+    (3.6 / 1.8 - 1)^2 = 1) and correlation 0.95 (aim 0.9: ((0.95 - 0.9) / 0.1)^2 = 0.25); 0
+    inside both aims; finite gradient in F."""
+    s1, s2, rho = 0.01, 0.036, 0.95
+    cov = np.array([[s1 * s1, rho * s1 * s2], [rho * s1 * s2, s2 * s2]])
+    F = jnp.asarray(np.linalg.inv(cov))
+    assert float(ex.verdict_excess(F, 0.018, 0.9)) == pytest.approx(1.0 + 0.25, rel=1e-6)
+    cov_ok = np.array([[s1 * s1, -0.5 * s1 * 0.015], [-0.5 * s1 * 0.015, 0.015 ** 2]])
+    assert float(ex.verdict_excess(jnp.asarray(np.linalg.inv(cov_ok)), 0.018, 0.9)) == 0.0
+    g = np.asarray(jax.grad(lambda F: ex.verdict_excess(F, 0.018, 0.9))(F))
+    assert np.all(np.isfinite(g)) and np.abs(g).max() > 0
 
 
 def test_criteria_and_relative_errors_on_a_known_information():
@@ -160,6 +245,25 @@ def test_tank_box_and_margins():
         ex.parse_tank("20x8x4", "0.2,4,2")
 
 
+def test_penalty_acts_from_the_slack_and_violation_counts_the_limits():
+    """A path 3 cm inside the far wall's margin and at 29.8 deg of pitch (limit 30): no
+    violation of the limits, yet a penalty from 5 cm and 0.5 deg inside them, of the size the
+    hand computation gives; outside, both."""
+    box = jnp.asarray(ex.parse_tank("20x8x4").box())  # x within [-9.5, 9.5]
+    lim = np.radians(30.0)
+    xs = np.zeros((2, st.size(3)))
+    xs[1, st.POS] = [9.47, 0.0, 0.0]
+    xs[1, st.ANGLES.start + 1] = np.radians(29.8)
+    p, vmax = ex.constraint_penalty(jnp.asarray(xs), box, lim, 0.01, 0.05, np.radians(0.5))
+    assert float(vmax) == 0.0
+    tilt = np.radians(0.3) / lim
+    assert float(p) == pytest.approx(0.01 * (0.02 ** 2 + tilt ** 2), rel=1e-9)
+    assert float(ex.constraint_penalty(jnp.asarray(xs), box, lim, 0.01)[0]) == 0.0
+    xs[1, st.POS] = [9.6, 0.0, 0.0]
+    p, vmax = ex.constraint_penalty(jnp.asarray(xs), box, lim, 0.01, 0.05, np.radians(0.5))
+    assert float(vmax) == pytest.approx(0.1) and float(p) > 0.01 * 0.15 ** 2
+
+
 def test_settings_and_grid_are_checked():
     with pytest.raises(UserError, match="criterion"):
         ex.PlanSettings(criterion="E").check()
@@ -169,6 +273,10 @@ def test_settings_and_grid_are_checked():
         ex.PlanSettings(spread=1.2).check()
     with pytest.raises(UserError, match="max_learning_rate"):
         ex.PlanSettings(learning_rate=0.5, max_learning_rate=0.4).check()
+    with pytest.raises(UserError, match="corr_aim"):
+        ex.PlanSettings(corr_aim=1.0).check()
+    with pytest.raises(UserError, match="slack"):
+        ex.PlanSettings(slack=-0.1).check()
     with pytest.raises(UserError, match="knot-dt"):
         ex.InputGrid(30.0, 7.0, 12.0, 3).check()
     with pytest.raises(UserError, match="vmax"):
@@ -201,7 +309,7 @@ def test_plan_command_writes_runs_report_and_figures(suite_file, tmp_path, capsy
                "--knot-dt", "2", "--iterations", "0", "--starts", "2", "--out", str(out)])
     assert rc == 0
     printed = capsys.readouterr().out
-    assert "run 2/2: best of 2 random starts" in printed
+    assert "run 2/2: best of 2 starts" in printed
     veh = load_vehicle("auviking")
     runs = [load_scenario(out / f"run{r}.toml", veh) for r in (1, 2)]
     assert all(r.duration == 4.0 and r.initial == {"x": 10.0, "y": 4.0, "z": 2.0}

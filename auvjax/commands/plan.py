@@ -68,8 +68,9 @@ def _register_planning(p) -> None:
     g.add_argument("--runs", type=int, default=4, help="number of runs (default 4)")
     g.add_argument("--duration", type=float, default=30.0, help="length of each run [s] "
                    "(default 30)")
-    g.add_argument("--knot-dt", type=float, default=2.5, metavar="S",
-                   help="interval of the voltage knots [s] (default 2.5)")
+    g.add_argument("--knot-dt", type=float, default=1.25, metavar="S",
+                   help="interval of the voltage knots [s] (default 1.25: four knots per "
+                   "period of AUViking's roll and pitch, 4.5 and 5.4 s)")
     g.add_argument("--vmax", type=float, default=12.0, metavar="V",
                    help="largest |voltage| of a thruster (default 12 V, the seed's)")
     g.add_argument("--criterion", default="D", choices=("D", "A", "worst"),
@@ -84,8 +85,9 @@ def _register_planning(p) -> None:
                    help="largest |roll| and |pitch| on the path (default 30 deg)")
     g.add_argument("--iterations", type=int, default=40,
                    help="optimiser iterations (default 40)")
-    g.add_argument("--starts", type=int, default=8,
-                   help="random designs screened per run (default 8)")
+    g.add_argument("--starts", type=int, default=32,
+                   help="designs screened per run, half white noise and half rocking at the "
+                   "vehicle's roll and pitch frequencies (default 32)")
     g.add_argument("--seed", type=int, default=0, help="random starts and draws (default 0)")
     g.add_argument("--out", metavar="DIR", help="folder for the run TOMLs, report and figures")
 

@@ -9,7 +9,9 @@ inverse is the relative covariance), with each run's initial pose and velocities
 nuisance (marginalised: the Schur complement), the same as :func:`auvjax.design.planning.predict`
 computes from simulated logs. Everything here is traceable: the criterion is differentiable in
 the knots (reverse mode over the forward-mode sensitivities), and the optimiser is gradient
-descent (Adam) with a batched multistart over random designs.
+descent (Adam) with a batched multistart over random designs: white noise on the knots and
+designs that rock the vehicle at its roll and pitch frequencies (the restoring moment's), which
+roll and pitch damping need and white noise rarely gives.
 
 Criteria: ``D`` (log det of the information, maximised), ``A`` (trace of the relative
 covariance, minimised), ``worst`` (the largest relative standard error, as a smooth maximum).
@@ -39,7 +41,8 @@ from identification.statistics import covariance
 
 __all__ = ["Tank", "InputGrid", "ExperimentModel", "PlanSettings", "PlanResult", "parse_tank",
            "optimize_inputs", "criterion_value", "relative_std_errors", "path_margins",
-           "coefficient_draws", "DesignObjective"]
+           "coefficient_draws", "DesignObjective", "modal_frequencies", "verdict_excess",
+           "violation", "constraint_penalty"]
 
 CRITERIA = ("D", "A", "worst")
 NUISANCE = ("x", "y", "z", "phi", "theta", "psi",
@@ -277,6 +280,24 @@ def criterion_value(F, kind: str, temperature: float = 0.05):
     return top * (1.0 + temperature * jax.nn.logsumexp((rse / top - 1.0) / temperature))
 
 
+def verdict_excess(F, rse_target: float, corr_target: float):
+    """How far the information F (P, P) in log variables is from the fit's identifiability
+    verdict, with margins: sum over coefficients of (rse / rse_target - 1)^2 where positive,
+    plus over pairs of ((|correlation| - corr_target) / (1 - corr_target))^2 where positive.
+    0 when every relative standard error is below ``rse_target`` and every correlation within
+    ``corr_target``; smooth (C1) in F."""
+    P = F.shape[0]
+    Fr = F + 1e-12 * jnp.trace(F) / P * jnp.eye(P)
+    cov = jnp.linalg.inv(Fr)
+    var = jnp.maximum(jnp.diagonal(cov), 1e-300)
+    rse = jnp.sqrt(var)
+    corr = cov / jnp.sqrt(var[:, None] * var[None, :])
+    off = 1.0 - jnp.eye(P)
+    e_rse = jnp.maximum(rse / rse_target - 1.0, 0.0)
+    e_corr = jnp.maximum(jnp.abs(corr) - corr_target, 0.0) / (1.0 - corr_target) * off
+    return jnp.sum(e_rse * e_rse) + 0.5 * jnp.sum(e_corr * e_corr)
+
+
 def relative_std_errors(F) -> np.ndarray:
     """sqrt(diag(F^-1)) in log variables: the relative standard errors, with the fit's handling
     of unconstrained directions (:func:`identification.statistics.covariance`: infinite)."""
@@ -291,8 +312,10 @@ class PlanSettings:
         runs: number of runs (each its own knot profile).
         criterion: ``D`` (default), ``A`` or ``worst`` (see :func:`criterion_value`).
         iterations: sweeps of block-coordinate descent (an Adam step on each run's knots);
-            0 keeps the best random starts.
-        starts: random designs screened per run (their criterion and penalty, no gradient).
+            0 keeps the best screened starts.
+        starts: designs screened per run (their criterion and penalty, no gradient): white
+            noise on the knots and, every other one, rocking at a natural frequency
+            (:func:`modal_frequencies`; white noise only when the vehicle has none).
         learning_rate: Adam's first step in the knots' free values (V = vmax tanh a).
         max_learning_rate: the largest it grows to (x 1.2 after each step that lowers the
             objective; halved after one that does not).
@@ -303,13 +326,22 @@ class PlanSettings:
             (every coefficient x (1 - spread) and x (1 + spread)).
         penalty: the constraint penalty's initial weight; it grows x 4 while the path breaks
             a constraint at a check (every ``check_every`` iterations).
-        seed: the random starts and draws.
+        verdict_weight: the weight of :func:`verdict_excess` added to the criterion during the
+            descent (0: the criterion alone), which steers the plan towards the fit's verdict
+            (relative standard error at most 2%, no correlation beyond 0.95), aimed at with a
+            margin: every relative standard error below ``rse_aim`` and every correlation
+            within ``corr_aim``. Log det alone trades a pair's correlation for the volume of
+            information.
+        slack, slack_deg: the penalty acts from this far inside the tank's box [m] and the
+            attitude limit [deg], so that the optimiser, which settles where the penalty and
+            the criterion balance, settles inside the limits themselves.
+        seed: the screened starts and the draws.
     """
 
     runs: int = 4
     criterion: str = "D"
     iterations: int = 60
-    starts: int = 8
+    starts: int = 32
     learning_rate: float = 0.05
     max_learning_rate: float = 0.4
     attitude_limit_deg: float = 30.0
@@ -318,6 +350,11 @@ class PlanSettings:
     constraint_draws: int = 6
     penalty: float = 10.0
     check_every: int = 10
+    verdict_weight: float = 10.0
+    rse_aim: float = 0.018
+    corr_aim: float = 0.9
+    slack: float = 0.05
+    slack_deg: float = 0.5
     seed: int = 0
 
     def check(self) -> None:
@@ -333,6 +370,13 @@ class PlanSettings:
         if not 0 < self.learning_rate <= self.max_learning_rate:
             raise UserError(f"learning rates: need 0 < learning_rate <= max_learning_rate, got "
                             f"{self.learning_rate!r} and {self.max_learning_rate!r}")
+        if not (self.verdict_weight >= 0 and self.rse_aim > 0 and 0 < self.corr_aim < 1):
+            raise UserError(f"verdict settings: need verdict_weight >= 0, rse_aim > 0 and "
+                            f"0 < corr_aim < 1, got {self.verdict_weight!r}, "
+                            f"{self.rse_aim!r}, {self.corr_aim!r}")
+        if not (0 <= self.slack and 0 <= self.slack_deg < self.attitude_limit_deg):
+            raise UserError(f"penalty slack must be >= 0 (and below the attitude limit), got "
+                            f"{self.slack!r} m and {self.slack_deg!r} deg")
         if self.robust < 0 or self.constraint_draws < 0:
             raise UserError("--robust and the constraint draws must be >= 0")
         if not 0 <= self.spread < 1:
@@ -391,6 +435,27 @@ def coefficient_draws(space: ParameterSpace, n: int, spread: float, seed: int,
     return np.asarray(out).reshape(len(facs), space.n)
 
 
+def violation(xs, box, lim, slack_m=0.0, slack_rad=0.0):
+    """Per state (..., 5): how far the position is outside the box (3,) less ``slack_m`` [m]
+    per axis, and |roll|, |pitch| above ``lim`` less ``slack_rad``, in units of ``lim`` (1: the
+    limit exceeded by 100%). xs (..., S), displacements from the start; box (3, 2)."""
+    pos = xs[..., st.POS]
+    ang = xs[..., st.ANGLES][..., :2]
+    lead = (1,) * (pos.ndim - 1)
+    lo = (box[:, 0] + slack_m).reshape(lead + (3,))
+    hi = (box[:, 1] - slack_m).reshape(lead + (3,))
+    over = jnp.maximum(pos - hi, 0.0) + jnp.maximum(lo - pos, 0.0)
+    tilt = jnp.maximum(jnp.abs(ang) - (lim - slack_rad), 0.0) / lim
+    return jnp.concatenate([over, tilt], axis=-1)
+
+
+def constraint_penalty(xs, box, lim, dt, slack_m=0.0, slack_rad=0.0):
+    """(the quadratic penalty dt x sum of squared violations, acting from ``slack`` inside the
+    limits; the largest violation of the limits themselves)."""
+    viol = violation(xs, box, lim, slack_m, slack_rad)
+    return jnp.sum(viol * viol) * dt, jnp.max(violation(xs, box, lim))
+
+
 class DesignObjective:
     """The compiled pieces of one design problem, per run (one program whatever the number of
     runs): a run's information and constraint penalty (screening), and the value and gradient
@@ -410,29 +475,30 @@ class DesignObjective:
         self.draws = draws
         dt = em.dt
 
-        def violation(xs):
-            pos = xs[..., st.POS]
-            ang = xs[..., st.ANGLES][..., :2]
-            lead = (1,) * (pos.ndim - 1)
-            lo, hi = box[:, 0].reshape(lead + (3,)), box[:, 1].reshape(lead + (3,))
-            over = jnp.maximum(pos - hi, 0.0) + jnp.maximum(lo - pos, 0.0)
-            tilt = jnp.maximum(jnp.abs(ang) - lim, 0.0) / lim  # 1: the limit exceeded by 100%
-            return jnp.concatenate([over, tilt], axis=-1)
+        # never more than half the way from the start point to the box's nearest side
+        slack = (min(ps.slack, 0.5 * float(np.min(np.abs(tank.box())))),
+                 math.radians(ps.slack_deg))
+
+        def penalty(xs):
+            return constraint_penalty(xs, box, lim, dt, *slack)
 
         def draws_penalty(v):
             if not draws.shape[0]:
                 return jnp.zeros(()), jnp.zeros(())
-            viol = violation(jax.vmap(lambda th: em.paths(veh, th, v))(draws))
-            return jnp.sum(viol * viol) * dt, jnp.max(viol)
+            return penalty(jax.vmap(lambda th: em.paths(veh, th, v))(draws))
 
         def own_penalty(xs0):
-            viol = violation(xs0)
-            return jnp.sum(viol * viol) * dt, jnp.max(viol)
+            return penalty(xs0)
 
-        def run(a, F_rest, mu):
+        def aimed(F, wv):
+            """wv x the distance from the verdict (at the planning values)."""
+            return wv * verdict_excess(F, ps.rse_aim, ps.corr_aim)
+
+        def run(a, F_rest, mu, wv):
             v = grid.volts(a)
             Ss, xss = jax.vmap(lambda th: em.run_information(veh, th, v))(thetas)
             c = jnp.mean(jax.vmap(lambda S: criterion_value(F_rest + S, ps.criterion))(Ss))
+            c = c + aimed(F_rest + Ss[0], wv)
             p, vmax = own_penalty(xss[0])
             return c + mu * p, (c, p, vmax, Ss[0])
 
@@ -447,25 +513,26 @@ class DesignObjective:
         self._compiled = {}
         self._threads = []
 
-        def screen(a, F_rest, mu):
+        def screen(a, F_rest, mu, wv):
             v = grid.volts(a)
             S, xs0 = em.run_information(veh, em.theta0, v)
             p0, v0 = own_penalty(xs0)
             p1, v1 = draws_penalty(v)
-            c = criterion_value(F_rest + S, ps.criterion)
+            c = criterion_value(F_rest + S, ps.criterion) + aimed(F_rest + S, wv)
             return c + mu * (p0 + p1), c, jnp.maximum(v0, v1), S
 
-        self.screen = jax.jit(screen)
+        self._screen = jax.jit(screen)
         self.states = jax.jit(lambda a: jax.vmap(lambda th: em.paths(veh, th, grid.volts(a)))(
             jnp.concatenate([em.theta0[None], draws])))
 
     def compile_in_background(self, a, F_rest, mu) -> None:
         """Start compiling the gradient programs in threads (XLA releases the GIL), so that
-        they compile side by side while the random starts are screened."""
+        they compile side by side while the starts are screened."""
         import threading
 
         mu = jnp.asarray(mu)
-        jobs = {"run": lambda: self.value_and_grad.lower(a, F_rest, mu).compile(),
+        wv = jnp.asarray(0.0)
+        jobs = {"run": lambda: self.value_and_grad.lower(a, F_rest, mu, wv).compile(),
                 "draws": lambda: self.draws_value_and_grad.lower(a, mu).compile()}
 
         def work(key, job):
@@ -478,16 +545,25 @@ class DesignObjective:
         for t in self._threads:
             t.start()
 
-    def gradient(self, a, F_rest, mu):
+    def screen(self, a, F_rest, mu, aim: bool = False):
+        """(value, criterion, largest violation, S) of one run without gradients: the
+        criterion with the other runs' information F_rest held (plus the verdict term when
+        ``aim``), value = that + mu x the constraint penalty."""
+        wv = self.ps.verdict_weight if aim else 0.0
+        return self._screen(a, F_rest, jnp.asarray(mu), jnp.asarray(wv))
+
+    def gradient(self, a, F_rest, mu, aim: bool = False):
         """(value, (criterion, penalty, largest violation, S)), gradient in a: the criterion
-        with the other runs' information F_rest held, plus mu x the constraint penalty."""
+        with the other runs' information F_rest held (plus the verdict term when ``aim``),
+        plus mu x the constraint penalty."""
+        wv = jnp.asarray(self.ps.verdict_weight if aim else 0.0)
         for t in self._threads:
             t.join()
         self._threads = []
         mu = jnp.asarray(mu)
         f_run = self._compiled.get("run", self.value_and_grad)
         f_draws = self._compiled.get("draws", self.draws_value_and_grad)
-        (val, (c, p, vmax, S)), g = f_run(a, F_rest, mu)
+        (val, (c, p, vmax, S)), g = f_run(a, F_rest, mu, wv)
         (val1, (p1, vmax1)), g1 = f_draws(a, mu)
         return (val + val1, (c, p + p1, jnp.maximum(vmax, vmax1), S)), g + g1
 
@@ -528,12 +604,44 @@ def _random_design(rng, shape):
     return jnp.asarray(rng.normal(0.0, 0.8, shape))
 
 
+def modal_frequencies(vehicle: Vehicle) -> np.ndarray:
+    """The roll and pitch natural frequencies [rad/s] of the restoring moment, small angles:
+    sqrt(B h / (I + added inertia)) with h the height of the centre of buoyancy above the CG
+    (model.md's restoring and mass matrix); empty when the CB is not above the CG."""
+    b = vehicle.body
+    h = -float(np.asarray(b.center_of_buoyancy)[2])
+    if not h > 0:
+        return np.zeros(0)
+    inertia = np.diag(np.asarray(b.inertia, np.float64))[:2]
+    added = np.asarray(b.added_mass, np.float64)[3:5]
+    return np.sqrt(float(b.buoyancy) * h / (inertia + added))
+
+
+def _modal_design(rng, grid: InputGrid, freqs, directions):
+    """Knot values of a start that rocks the vehicle at one of its natural frequencies: each
+    thruster a steady part and a sine at that frequency (x 0.8 to 1.05), random amplitudes and
+    phases. Roll and pitch damping act only while the vehicle rocks, and the restoring moment
+    makes rocking at resonance the cheapest way to large angles; white-noise starts reach it
+    rarely. A thruster that pushes vertically gets a small steady part: a neutral vehicle under
+    a steady vertical thrust reaches the floor or the surface within a run."""
+    t = grid.times[1:, None]
+    n = grid.n_thrusters
+    w = float(rng.choice(freqs)) * rng.uniform(0.8, 1.05)
+    vertical = np.abs(np.asarray(directions, np.float64)[:, 2])
+    steady = rng.uniform(-1.0, 1.0, n) * (2.0 / 3.0 * (1.0 - vertical) + 0.125 * vertical)
+    amp = rng.uniform(0.0, 5.0 / 6.0, n)
+    phase = rng.uniform(0.0, 2.0 * np.pi, n)
+    v = np.clip(steady + amp * np.sin(w * t + phase), -0.96, 0.96)
+    return jnp.asarray(np.arctanh(v))
+
+
 def optimize_inputs(em: ExperimentModel, tank: Tank, ps: PlanSettings,
                     progress=print, objective: DesignObjective | None = None) -> PlanResult:
     """The runs' knot voltages that optimise the criterion within the tank (see module).
 
-    Runs are chosen one after another from ``starts`` random designs each (the one that adds
-    most to the runs before it, penalty included), then improved by block-coordinate descent:
+    Runs are chosen one after another from ``starts`` screened designs each (white noise and
+    modal; the one that adds most to the runs before it, penalty included), then improved by
+    block-coordinate descent:
     ``iterations`` sweeps, each an Adam step on every run's knots with the others' information
     held, taken only where it lowers the objective (criterion + penalty; else the run's step
     halves). The information carries a weak prior (relative standard error 100% on every free
@@ -571,21 +679,28 @@ def optimize_inputs(em: ExperimentModel, tank: Tank, ps: PlanSettings,
 
 
 def _screen_starts(obj, ps, shape, prior, mu, rng, progress):
-    """Each run in turn: the best of ``starts`` random designs given the runs before it."""
+    """Each run in turn: the best of ``starts`` designs (white noise, and modal every other
+    one) given the runs before it."""
     P = prior.shape[0]
+    em = obj.em
+    freqs = modal_frequencies(em.vehicle)
+    directions = np.stack([np.asarray(t.direction) for t in em.vehicle.thrusters])
     A, S = [], []
     for r in range(ps.runs):
         F_rest = prior + sum(S, jnp.zeros((P, P)))
         best = None
-        for _ in range(ps.starts):
-            a = _random_design(rng, shape)
+        for j in range(ps.starts):
+            if j % 2 and len(freqs):
+                a = _modal_design(rng, em.grid, freqs, directions)
+            else:
+                a = _random_design(rng, shape)
             val, c, vmax, Sj = obj.screen(a, F_rest, mu)
             if best is None or float(val) < best[0]:
                 best = (float(val), a, Sj, float(c), float(vmax))
         A.append(best[1])
         S.append(best[2])
         if progress:
-            progress(f"run {r + 1}/{ps.runs}: best of {ps.starts} random starts: criterion "
+            progress(f"run {r + 1}/{ps.runs}: best of {ps.starts} starts: criterion "
                      f"{best[3]:.5g}, largest constraint violation {best[4]:.3g}")
     return A, S
 
@@ -601,10 +716,10 @@ def _descend(obj, ps, A, S, prior, mu, progress):
         worst_v = 0.0
         for r in range(ps.runs):
             F_rest = prior + sum((S[q] for q in range(ps.runs) if q != r), jnp.zeros((P, P)))
-            (val, (c, p, vmax, Sr)), g = obj.gradient(opt[r].a, F_rest, mu)
+            (val, (c, p, vmax, Sr)), g = obj.gradient(opt[r].a, F_rest, mu, aim=True)
             if np.all(np.isfinite(np.asarray(g))):
                 a_new, state = opt[r].trial(g)
-                val1, _, vmax1, S1 = obj.screen(a_new, F_rest, mu)
+                val1, _, vmax1, S1 = obj.screen(a_new, F_rest, mu, aim=True)
                 if float(val1) < float(val):
                     opt[r].accept(a_new, state)
                     Sr, vmax = S1, vmax1
@@ -612,15 +727,21 @@ def _descend(obj, ps, A, S, prior, mu, progress):
                     opt[r].refuse()
             S[r] = Sr
             worst_v = max(worst_v, float(vmax))
-        c = float(criterion_value(prior + sum(S), ps.criterion))
+        F = prior + sum(S)
+        c = float(criterion_value(F, ps.criterion))
+        aim = c + ps.verdict_weight * float(verdict_excess(F, ps.rse_aim, ps.corr_aim))
         history.append((c, worst_v, mu))
-        if worst_v <= 0 and c < best[0]:
-            best = (c, [o.a for o in opt])
+        if worst_v <= 0 and aim < best[0]:
+            best = (aim, [o.a for o in opt])
         if progress:
-            rse = relative_std_errors(prior + sum(S))
+            cov = covariance(np.asarray(F))
+            rse = np.sqrt(np.diag(cov))
+            with np.errstate(invalid="ignore"):
+                corr = np.abs(cov / np.outer(rse, rse)) - np.eye(P)
             progress(f"iteration {it}/{ps.iterations}: criterion {c:.5g}, largest predicted "
-                     f"rel. std error {100 * float(np.max(rse)):.3g}%, largest constraint "
-                     f"violation {worst_v:.3g}, penalty weight {mu:g}")
+                     f"rel. std error {100 * float(np.max(rse)):.3g}%, largest |correlation| "
+                     f"{float(np.nanmax(corr)):.3f}, largest constraint violation "
+                     f"{worst_v:.3g}, penalty weight {mu:g}")
         if it % ps.check_every == 0 and worst_v > 0:
             mu *= 4.0
     return (best[1] if math.isfinite(best[0]) else [o.a for o in opt]), history, mu
