@@ -120,6 +120,19 @@ def predicted_at(vehicle, truth: dict, scenarios, free, suite) -> dict:
     return {e.name: float(e.std_error) for e in pr.estimates}
 
 
+def _fingerprint(rep: dict, files, n_truths: int, seed: int) -> str:
+    """sha256 of what a design's fits depend on: the vehicle, free set, sensors, run length,
+    spread, truths and seed, and the run files' bytes."""
+    import hashlib
+
+    h = hashlib.sha256(json.dumps([rep["vehicle"], rep["free"], rep["sensors"], rep["runs"],
+                                   rep["run_duration_s"], rep.get("spread", 0.3), n_truths,
+                                   seed]).encode())
+    for f in files:
+        h.update(Path(f).read_bytes())
+    return h.hexdigest()
+
+
 def run_all(plan_dir: Path, n_truths: int, seed: int, out: Path) -> dict:
     from identification.parameters import ParameterSpace
 
@@ -135,6 +148,16 @@ def run_all(plan_dir: Path, n_truths: int, seed: int, out: Path) -> dict:
     truths = draw_truths(vehicle, space, n_truths, rep.get("spread", 0.3), seed)
     done = json.loads(out.read_text()) if out.exists() else {}
     results = done.get("results", {})
+    # a finished fit is kept only for the same runs, vehicle, free set, sensors and truths
+    key_of = {"plan": _fingerprint(rep, [plan_dir / f for f in rep["plan"]["files"]],
+                                   n_truths, seed),
+              "standard": _fingerprint(rep, [], n_truths, seed)}
+    stale = [k for k in results
+             if done.get("fingerprints", {}).get(k.split("/")[0]) != key_of[k.split("/")[0]]]
+    for k in stale:
+        del results[k]
+    if stale:
+        print(f"{out}: {len(stale)} earlier fit(s) of other runs or settings dropped")
     for i, truth in enumerate(truths):
         for name, (runs, predicted, tank) in designs.items():
             key = f"{name}/{i}"
@@ -155,9 +178,11 @@ def run_all(plan_dir: Path, n_truths: int, seed: int, out: Path) -> dict:
             worst = max(abs(c["error_over_se"]) for c in entry["compare"].values())
             print(f"{key}: converged {entry['converged']}, {entry['seconds']:.0f} s, largest "
                   f"|error|/se {worst:.2f}, margins {entry['margins_m']}", flush=True)
-            doc = {"plan": str(plan_dir), "truths": n_truths, "seed": seed, "results": results}
+            doc = {"plan": str(plan_dir), "truths": n_truths, "seed": seed,
+                   "fingerprints": key_of, "results": results}
             atomic_write_text(out, json.dumps(doc, indent=1) + "\n")
-    doc = {"plan": str(plan_dir), "truths": n_truths, "seed": seed, "results": results}
+    doc = {"plan": str(plan_dir), "truths": n_truths, "seed": seed, "fingerprints": key_of,
+           "results": results}
     atomic_write_text(out, json.dumps(doc, indent=1) + "\n")  # the comparisons, recomputed
     return doc
 

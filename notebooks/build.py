@@ -660,16 +660,21 @@ for e in std.estimates:
         md("""
 ## The plan
 
-Each run's thruster voltages are piecewise linear on 2.5 s knots within +-12 V, from rest at
+Each run's thruster voltages are piecewise linear on 1.25 s knots within +-12 V, from rest at
 the tank's centre. The criterion is D-optimal (log det of the information in log-coefficients)
 and the constraints (0.5 m from every wall, the floor and the surface; roll and pitch under
 30 deg) hold on the predicted path at the planning values and at coefficients 30% away.
-Random starts are screened first, then every run's knots descend the criterion's gradient."""),
+Starts are screened first: half white noise on the knots, half rocking the vehicle at its roll
+or pitch natural frequency (the restoring moment over the inertia with added inertia), since
+roll and pitch damping show only while it rocks. Then every run's knots descend the
+criterion's gradient, with a term that steers the plan towards the fit's verdict (every
+relative standard error under 1.8%, every correlation within 0.9)."""),
         code("""
-grid = ex.InputGrid(duration, 2.5, 12.0, vehicle.n_thrusters)
+print("roll and pitch natural frequencies [rad/s]:", ex.modal_frequencies(vehicle).round(3))
+grid = ex.InputGrid(duration, 1.25, 12.0, vehicle.n_thrusters)
 model = ex.ExperimentModel(vehicle, free, suite, grid)
-# quick mode (CI): the best random starts only; the gradient descent is tested in tests/
-settings = ex.PlanSettings(runs=runs, iterations=0 if QUICK else 40, starts=2 if QUICK else 8)
+# quick mode (CI): the best screened starts only; the gradient descent is tested in tests/
+settings = ex.PlanSettings(runs=runs, iterations=0 if QUICK else 40, starts=2 if QUICK else 32)
 log_lines = []
 plan = ex.optimize_inputs(model, tank, settings, progress=log_lines.append)
 print("\\n".join(log_lines[: runs] + log_lines[-3:]))
