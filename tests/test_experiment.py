@@ -184,18 +184,18 @@ def test_design_gradient_matches_finite_differences(model, objective):
                                            rel=1e-12)
         vals[aim] = float(val)
     excess = float(ex.verdict_excess(F_rest + S, 0.018, 0.9))
-    assert excess > 1.0
+    assert excess > 0.5
     assert vals[True] - vals[False] == pytest.approx(10.0 * excess, rel=1e-9)
 
 
 def test_verdict_excess_on_a_known_covariance():
     """The distance from the fit's verdict, by hand: relative errors 1% and 3.6% (aim 1.8%:
-    (3.6 / 1.8 - 1)^2 = 1) and correlation 0.95 (aim 0.9: ((0.95 - 0.9) / 0.1)^2 = 0.25); 0
+    (1 - 1.8 / 3.6)^2 = 0.25) and correlation 0.95 (aim 0.9: ((0.95 - 0.9) / 0.1)^2 = 0.25); 0
     inside both aims; finite gradient in F."""
     s1, s2, rho = 0.01, 0.036, 0.95
     cov = np.array([[s1 * s1, rho * s1 * s2], [rho * s1 * s2, s2 * s2]])
     F = jnp.asarray(np.linalg.inv(cov))
-    assert float(ex.verdict_excess(F, 0.018, 0.9)) == pytest.approx(1.0 + 0.25, rel=1e-6)
+    assert float(ex.verdict_excess(F, 0.018, 0.9)) == pytest.approx(0.25 + 0.25, rel=1e-6)
     cov_ok = np.array([[s1 * s1, -0.5 * s1 * 0.015], [-0.5 * s1 * 0.015, 0.015 ** 2]])
     assert float(ex.verdict_excess(jnp.asarray(np.linalg.inv(cov_ok)), 0.018, 0.9)) == 0.0
     g = np.asarray(jax.grad(lambda F: ex.verdict_excess(F, 0.018, 0.9))(F))

@@ -282,10 +282,12 @@ def criterion_value(F, kind: str, temperature: float = 0.05):
 
 def verdict_excess(F, rse_target: float, corr_target: float):
     """How far the information F (P, P) in log variables is from the fit's identifiability
-    verdict, with margins: sum over coefficients of (rse / rse_target - 1)^2 where positive,
+    verdict, with margins: sum over coefficients of (1 - rse_target / rse)^2 where positive,
     plus over pairs of ((|correlation| - corr_target) / (1 - corr_target))^2 where positive.
     0 when every relative standard error is below ``rse_target`` and every correlation within
-    ``corr_target``; smooth (C1) in F."""
+    ``corr_target``; at most 1 per coefficient and per pair, and flat far from the targets, so
+    that a design far from the verdict is steered by the criterion and the constraints (near
+    the target, 1 - target / rse ~ rse / target - 1); smooth (C1) in F."""
     P = F.shape[0]
     Fr = F + 1e-12 * jnp.trace(F) / P * jnp.eye(P)
     cov = jnp.linalg.inv(Fr)
@@ -293,7 +295,7 @@ def verdict_excess(F, rse_target: float, corr_target: float):
     rse = jnp.sqrt(var)
     corr = cov / jnp.sqrt(var[:, None] * var[None, :])
     off = 1.0 - jnp.eye(P)
-    e_rse = jnp.maximum(rse / rse_target - 1.0, 0.0)
+    e_rse = jnp.maximum(1.0 - rse_target / rse, 0.0)
     e_corr = jnp.maximum(jnp.abs(corr) - corr_target, 0.0) / (1.0 - corr_target) * off
     return jnp.sum(e_rse * e_rse) + 0.5 * jnp.sum(e_corr * e_corr)
 
