@@ -116,6 +116,13 @@ def test_modal_frequencies_are_the_simulators_free_rocking():
     assert ex.modal_frequencies(level).size == 0  # no restoring moment: no modal starts
 
 
+def _steady_and_sine(t, v, w):
+    """Least squares of v (T, n) on 1, sin(w t), cos(w t): (coefficients (3, n), residual)."""
+    B = np.stack([np.ones_like(t), np.sin(w * t), np.cos(w * t)], 1)
+    c, *_ = np.linalg.lstsq(B, v, rcond=None)
+    return c, np.sum((B @ c - v) ** 2)
+
+
 def test_modal_design_rocks_at_a_natural_frequency():
     """A modal start: a steady part plus one sine per thruster at the same frequency (within
     x 0.8..1.05 of a natural one), |V| <= 0.96 vmax, a small steady part for the vertical
@@ -130,19 +137,13 @@ def test_modal_design_rocks_at_a_natural_frequency():
         v = np.asarray(grid.volts(ex._modal_design(rng, grid, freqs, dirs)))[1:]
         assert v.shape == (grid.n_knots - 1, 3)
         assert np.all(np.abs(v) <= 0.96 * grid.vmax + 1e-9)
-        # the frequency that a steady part plus a sine fits best, by a scan
-        scan = np.linspace(0.5, 2.0, 301)
-        res = []
-        for w in scan:
-            B = np.stack([np.ones_like(t[1:]), np.sin(w * t[1:]), np.cos(w * t[1:])], axis=1)
-            unclipped = np.all(np.abs(v) < 0.96 * grid.vmax - 1e-6, axis=1)
-            c, *_ = np.linalg.lstsq(B[unclipped], v[unclipped], rcond=None)
-            res.append(np.sum((B[unclipped] @ c - v[unclipped]) ** 2))
-        w_fit = scan[int(np.argmin(res))]
-        assert min(abs(w_fit / f - np.clip(w_fit / f, 0.8, 1.05)) for f in freqs) < 0.01
-        B = np.stack([np.ones_like(t[1:]), np.sin(w_fit * t[1:]), np.cos(w_fit * t[1:])], 1)
+        # the frequency that a steady part plus a sine fits best (unclipped knots), by a scan
         ok = np.all(np.abs(v) < 0.96 * grid.vmax - 1e-6, axis=1)
-        c, *_ = np.linalg.lstsq(B[ok], v[ok], rcond=None)
+
+        scan = np.linspace(0.5, 2.0, 301)
+        w_fit = scan[int(np.argmin([_steady_and_sine(t[1:][ok], v[ok], w)[1] for w in scan]))]
+        assert min(abs(w_fit / f - np.clip(w_fit / f, 0.8, 1.05)) for f in freqs) < 0.01
+        c, _ = _steady_and_sine(t[1:][ok], v[ok], w_fit)
         assert abs(c[0, 2]) <= 0.125 * grid.vmax + 0.05  # the vertical thruster's steady part
 
 

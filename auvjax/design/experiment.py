@@ -37,7 +37,7 @@ from auvjax.vehicle import Vehicle
 from identification.objective import FreeModel
 from identification.parameters import ParameterSpace
 from identification.sensors import Sensor, expand_sensors
-from identification.statistics import covariance
+from identification.statistics import correlation, covariance
 
 __all__ = ["Tank", "InputGrid", "ExperimentModel", "PlanSettings", "PlanResult", "parse_tank",
            "optimize_inputs", "criterion_value", "relative_std_errors", "path_margins",
@@ -263,12 +263,17 @@ class ExperimentModel:
         return self._rollout(self.space.apply(vehicle, theta), self.x_rest, v_knots)[0]
 
 
+def _regularised(F):
+    """F plus a ridge of 1e-12 of its mean diagonal, so that its inverse exists."""
+    P = F.shape[0]
+    return F + 1e-12 * jnp.trace(F) / P * jnp.eye(P)
+
+
 def criterion_value(F, kind: str, temperature: float = 0.05):
     """The design criterion to minimise from the information F (P, P) in log variables:
     D: -log det F; A: trace F^-1 (sum of squared relative standard errors); worst: a smooth
     maximum of the relative standard errors (log-sum-exp with relative ``temperature``)."""
-    P = F.shape[0]
-    Fr = F + 1e-12 * jnp.trace(F) / P * jnp.eye(P)
+    Fr = _regularised(F)
     if kind == "D":
         return -jnp.linalg.slogdet(Fr)[1]
     cov = jnp.linalg.inv(Fr)
@@ -289,8 +294,7 @@ def verdict_excess(F, rse_target: float, corr_target: float):
     that a design far from the verdict is steered by the criterion and the constraints (near
     the target, 1 - target / rse ~ rse / target - 1); smooth (C1) in F."""
     P = F.shape[0]
-    Fr = F + 1e-12 * jnp.trace(F) / P * jnp.eye(P)
-    cov = jnp.linalg.inv(Fr)
+    cov = jnp.linalg.inv(_regularised(F))
     var = jnp.maximum(jnp.diagonal(cov), 1e-300)
     rse = jnp.sqrt(var)
     corr = cov / jnp.sqrt(var[:, None] * var[None, :])
@@ -489,9 +493,6 @@ class DesignObjective:
                 return jnp.zeros(()), jnp.zeros(())
             return penalty(jax.vmap(lambda th: em.paths(veh, th, v))(draws))
 
-        def own_penalty(xs0):
-            return penalty(xs0)
-
         def aimed(F, wv):
             """wv x the distance from the verdict (at the planning values)."""
             return wv * verdict_excess(F, ps.rse_aim, ps.corr_aim)
@@ -501,7 +502,7 @@ class DesignObjective:
             Ss, xss = jax.vmap(lambda th: em.run_information(veh, th, v))(thetas)
             c = jnp.mean(jax.vmap(lambda S: criterion_value(F_rest + S, ps.criterion))(Ss))
             c = c + aimed(F_rest + Ss[0], wv)
-            p, vmax = own_penalty(xss[0])
+            p, vmax = penalty(xss[0])
             return c + mu * p, (c, p, vmax, Ss[0])
 
         def at_draws(a, mu):
@@ -518,7 +519,7 @@ class DesignObjective:
         def screen(a, F_rest, mu, wv):
             v = grid.volts(a)
             S, xs0 = em.run_information(veh, em.theta0, v)
-            p0, v0 = own_penalty(xs0)
+            p0, v0 = penalty(xs0)
             p1, v1 = draws_penalty(v)
             c = criterion_value(F_rest + S, ps.criterion) + aimed(F_rest + S, wv)
             return c + mu * (p0 + p1), c, jnp.maximum(v0, v1), S
@@ -738,8 +739,7 @@ def _descend(obj, ps, A, S, prior, mu, progress):
         if progress:
             cov = covariance(np.asarray(F))
             rse = np.sqrt(np.diag(cov))
-            with np.errstate(invalid="ignore"):
-                corr = np.abs(cov / np.outer(rse, rse)) - np.eye(P)
+            corr = np.abs(correlation(cov)) - np.eye(P)
             progress(f"iteration {it}/{ps.iterations}: criterion {c:.5g}, largest predicted "
                      f"rel. std error {100 * float(np.max(rse)):.3g}%, largest |correlation| "
                      f"{float(np.nanmax(corr)):.3f}, largest constraint violation "
