@@ -227,6 +227,11 @@ def test_adam_step_grows_to_its_cap_and_halves_on_refusal():
     assert all(x <= y for x, y in zip(lrs, lrs[1:], strict=False))
     opt.refuse()
     assert opt.lr == 0.2
+    # and forgets its moments: the next trial from the same knots is along -sign(gradient),
+    # not 0.9 of the refused direction (which, uphill, would be refused at every step size)
+    a0 = opt.a
+    a, _ = opt.trial(jnp.array([1.0, -2.0, 0.5]))
+    np.testing.assert_allclose(np.asarray(a - a0), [-0.2, 0.2, -0.2], rtol=1e-6)
     assert ex._Adam(jnp.zeros(3), 0.05).lr_max == 0.05  # no cap given: the first step's
 
 

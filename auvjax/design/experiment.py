@@ -573,8 +573,9 @@ class DesignObjective:
 
 class _Adam:
     """Adam on one run's knots (state kept between the visits of block-coordinate descent),
-    with a step that must lower the objective: a trial step that does not is refused and the
-    run's step size halves (it grows by 1.2 after a step that does, up to ``lr_max``)."""
+    with a step that must lower the objective: a trial step that does not is refused, the
+    run's step size halves and its moments are forgotten (the step grows by 1.2 after a step
+    that does, up to ``lr_max``)."""
 
     def __init__(self, a, lr, lr_max=None):
         self.a, self.lr = a, lr
@@ -600,6 +601,13 @@ class _Adam:
 
     def refuse(self) -> None:
         self.lr *= 0.5
+        # the moments too: a trial from the same knots would otherwise repeat most of the
+        # refused direction (0.9 of the old momentum), which may point uphill whatever the
+        # step size; from fresh moments the first step is along -sign(gradient), a descent
+        # direction for a small enough step
+        self.m = jnp.zeros_like(self.a)
+        self.v = jnp.zeros_like(self.a)
+        self.i = 0
 
 
 def _random_design(rng, shape):
