@@ -270,6 +270,68 @@ def test_penalty_acts_from_the_slack_and_violation_counts_the_limits():
     assert float(vmax) == pytest.approx(0.1) and float(p) > 0.01 * 0.15 ** 2
 
 
+def test_rest_knots_are_zero_and_checked():
+    """--rest 4 on a 10 s run: the knots from t = 6 s on at 0 V (the voltage ramps down from the
+    last free knot at 4 s), the others free; a rest that is not a whole number of knot
+    intervals, or leaves no free knot, is refused by name."""
+    g = ex.InputGrid(10.0, 2.0, 12.0, 3, rest=4.0)
+    g.check()
+    assert g.free_knots.tolist() == [False, True, True, False, False, False]
+    v = np.asarray(g.volts(jnp.ones((g.n_knots - 1, 3))))
+    assert np.all(v[[0, 3, 4, 5]] == 0) and np.all(v[1:3] == pytest.approx(12 * np.tanh(1.0)))
+    Wf, _ = g.interpolation(0.01)
+    assert np.all((Wf @ v)[600:] == 0.0)  # 0 V from t = 6 s on
+    assert ex.InputGrid(10.0, 2.0, 12.0, 3).free_knots.sum() == 5
+    for rest in (3.0, 10.0, -2.0):
+        with pytest.raises(UserError, match="--rest"):
+            ex.InputGrid(10.0, 2.0, 12.0, 3, rest=rest).check()
+
+
+def test_end_rest_penalty_on_a_hand_made_end_state():
+    """At rest at the end: nothing; 0.045 m/s (inside 0.05, above 0.8 x 0.05): a penalty but no
+    violation; 0.1 rad/s of yaw: both, the violation the excess 0.05."""
+    xs = np.zeros((3, st.size(3)))
+    assert [float(x) for x in ex.end_rest_penalty(jnp.asarray(xs), 0.05)] == [0.0, 0.0]
+    xs[-1, 0] = 0.045
+    p, v = ex.end_rest_penalty(jnp.asarray(xs), 0.05)
+    assert float(p) == pytest.approx(100 * 0.005 ** 2) and float(v) == 0.0
+    xs[-1, 5] = -0.1
+    p, v = ex.end_rest_penalty(jnp.asarray(xs), 0.05)
+    assert float(p) == pytest.approx(100 * (0.005 ** 2 + 0.06 ** 2))
+    assert float(v) == pytest.approx(0.05)
+    xs[1, 0] = 5.0  # only the last state counts
+    assert float(ex.end_rest_penalty(jnp.asarray(xs), 0.05)[1]) == pytest.approx(0.05)
+
+
+@pytest.mark.slow
+def test_plan_with_a_rest_ends_every_run_at_rest(suite_file):
+    """--rest 1 on 4 s runs: a random start ends moving (> 0.05 m/s or rad/s); settled (its
+    last free knots corrected by Levenberg-Marquardt on the end state) it ends at rest; the
+    plan's last second at 0 V and its run at rest at the end (speeds and Euler rates within
+    0.05 at the planning values) and inside the tank."""
+    veh = load_vehicle("auviking")
+    suite = load_sensors(str(suite_file), 3, "free", base_rate=100.0)
+    grid = ex.InputGrid(4.0, 1.0, 12.0, 3, rest=1.0)
+    em = ex.ExperimentModel(veh, "thrusters.*.dbeta", suite, grid)
+    tank = ex.parse_tank("20x8x4")
+    ps = ex.PlanSettings(runs=1, iterations=6, starts=4, constraint_draws=0, spread=0.0,
+                         seed=1)
+    obj = ex.DesignObjective(em, tank, ps)
+    # a random start at 40% of the planner's spread (its full-size ones can leave a 4 s run
+    # yawing at 1 rad/s with two free knots to stop it)
+    a = 0.4 * ex._random_design(np.random.default_rng(1), (grid.n_knots - 1, 3))
+    moving = np.abs(np.asarray(obj.states(a))[0, -1, :6]).max()
+    settled = obj.settle(a)
+    assert moving > 0.1 and np.abs(np.asarray(obj.states(settled))[0, -1, :6]).max() <= 0.025
+    res = ex.optimize_inputs(em, tank, ps, progress=None, objective=obj)
+    assert np.all(res.volts[:, -2:] == 0.0) and np.any(res.volts[:, 1:-2] != 0.0)
+    assert np.all(res.end_rates <= 0.05) and np.all(res.margins > 0.0)
+    xs_end = res.paths[:, -1, :6]
+    np.testing.assert_allclose(res.end_rates[:, 0], np.abs(xs_end[:, :3]).max(axis=1))
+    np.testing.assert_allclose(res.end_rates[:, 1], np.abs(xs_end[:, 3:]).max(axis=1))
+    assert np.all(res.end_rates_draws >= res.end_rates)  # the planning values among them
+
+
 def test_settings_and_grid_are_checked():
     with pytest.raises(UserError, match="criterion"):
         ex.PlanSettings(criterion="E").check()
@@ -406,6 +468,36 @@ def test_report_says_why_a_coefficient_is_not_reached():
     assert "at most 5.4 deg of pitch" in pitch and "moment arm about the body's pitch" in pitch
     assert yaw.startswith("relative std error 3% > 2%; most correlated with drag.cd[0] (+0.30)")
     assert yaw.endswith("the thrusters' largest moment arm about that axis is 0.25 m")
+    assert "--rest" not in roll + pitch + yaw
+    roll_r, pitch_r, yaw_r, _ = (d["reason"] for d in not_reached(
+        NS(estimates=est, correlation=corr, alone=(0.05, 0.05, 0.003, 0.03, 0.03)), veh,
+        result, 30.0, rest=2.5))
+    for r, axis in ((roll_r, "roll"), (pitch_r, "pitch")):
+        assert r.endswith(f"every run must end at rest (--rest 2.5), and {axis} that the "
+                          "inputs cannot stop dies out slowly by itself (quadratic damping), "
+                          "so the runs can rock little; without --rest they may")
+    assert "--rest" not in yaw_r  # the thrusters can stop a yaw
+
+
+def test_report_says_which_runs_end_at_rest():
+    """With --rest, the report's line on the runs' ends: the largest speed and rate of each,
+    and the runs over the tolerance named; nothing without --rest."""
+    from auvjax.design.plan_report import rest_lines
+
+    plan = {"files": ["run1.toml", "run2.toml"], "end_speed_m_s": [0.01, 0.07],
+            "end_rate_rad_s": [0.02, 0.003]}
+    line = " ".join(rest_lines({"rest_s": 2.5, "rest_tolerance": 0.05}, plan))
+    assert "the last 2.5 s at 0 V" in line and "0.01, 0.07 m/s" in line
+    assert "0.02, 0.003 rad/s" in line and "**not at rest at the end of run2.toml**" in line
+    plan["end_speed_m_s"][1] = 0.04
+    assert rest_lines({"rest_s": 2.5, "rest_tolerance": 0.05}, plan)[-1].endswith(
+        "every run ends at rest.")
+    plan.update(end_speed_over_draws_m_s=[0.03, 0.2], end_rate_over_draws_rad_s=[0.1, 0.01])
+    assert rest_lines({"rest_s": 2.5, "rest_tolerance": 0.05}, plan)[-1].endswith(
+        "every run ends at rest. Over the coefficient draws (the inputs are open loop, planned "
+        "to stop the vehicle at the planning values): largest |velocity| 0.03, 0.2 m/s, "
+        "largest |Euler rate| 0.1, 0.01 rad/s.")
+    assert rest_lines({"rest_s": 0.0, "rest_tolerance": 0.05}, plan) == []
 
 
 def test_plan_command_refuses_bad_input_before_compute(suite_file, tmp_path, capsys):
@@ -414,7 +506,11 @@ def test_plan_command_refuses_bad_input_before_compute(suite_file, tmp_path, cap
              (["--tank", "20x8", "--out", str(tmp_path / "p")], "LENGTHxWIDTHxDEPTH"),
              (["--tank", "20x8x4", "--duration", "30", "--knot-dt", "7", "--out",
                str(tmp_path / "p")], "knot-dt"),
-             (["--tank", "20x8x4", "--evaluate", "dive"], "give --tank")]
+             (["--tank", "20x8x4", "--evaluate", "dive"], "give --tank"),
+             (["--tank", "20x8x4", "--duration", "30", "--rest", "2", "--out",
+               str(tmp_path / "p")], "--rest 2 s: must be a whole number of --knot-dt (1.25 s)"),
+             (["--tank", "20x8x4", "--rest", "2.5", "--rest-tolerance", "0", "--out",
+               str(tmp_path / "p")], "--rest-tolerance must be > 0")]
     for extra, what in cases:
         assert main(base + extra) == 2
         err = capsys.readouterr().err

@@ -5,7 +5,8 @@ Planning (``--tank``): ``auvjax plan VEHICLE --free SPEC --sensors SUITE --tank 
 grid, |V| <= ``--vmax``, from rest at ``--start``) for the most information about the free
 coefficients (``--criterion`` D, A or worst), keeping the predicted path inside the tank less
 ``--tank-margin`` and the roll and pitch below ``--attitude-limit``, also at coefficients
-``--spread`` away from the vehicle file's (:mod:`auvjax.design.experiment`). It writes
+``--spread`` away from the vehicle file's, and with ``--rest S`` every run's last S seconds at
+0 V and the run at rest at its end (:mod:`auvjax.design.experiment`). It writes
 ``plan/run1.toml``, ... (scenarios ``auvjax simulate`` takes), ``plan/report.json`` and
 ``plan/report.md`` (per coefficient the predicted relative standard error of the plan and of
 the standard dive, surge, turn and zigzag with the same sensors and total duration, the
@@ -25,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -71,6 +73,14 @@ def _register_planning(p) -> None:
     g.add_argument("--knot-dt", type=float, default=1.25, metavar="S",
                    help="interval of the voltage knots [s] (default 1.25: four knots per "
                    "period of AUViking's roll and pitch, 4.5 and 5.4 s)")
+    g.add_argument("--rest", type=float, default=0.0, metavar="S",
+                   help="end every run with its last S seconds at 0 V and at rest (|velocity| "
+                   "and |Euler rates| within --rest-tolerance at the end, at the planning "
+                   "values: the last free knots brake), so that runs can follow one another; a "
+                   "whole number of --knot-dt (default 0: no rest)")
+    g.add_argument("--rest-tolerance", type=float, default=0.05, metavar="V",
+                   help="with --rest: the largest |velocity| [m/s] and |Euler rate| [rad/s] "
+                   "at a run's end that counts as at rest (default 0.05)")
     g.add_argument("--vmax", type=float, default=12.0, metavar="V",
                    help="largest |voltage| of a thruster (default 12 V, the seed's)")
     g.add_argument("--criterion", default="D", choices=("D", "A", "worst"),
@@ -175,11 +185,12 @@ def _plan_inputs(args, vehicle):
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     grid = InputGrid(float(args.duration), float(args.knot_dt), float(args.vmax),
-                     vehicle.n_thrusters)
+                     vehicle.n_thrusters, rest=float(args.rest))
     grid.check()
     ps = PlanSettings(runs=args.runs, criterion=args.criterion, iterations=args.iterations,
                       starts=args.starts, robust=args.robust, spread=args.spread,
-                      attitude_limit_deg=args.attitude_limit, seed=args.seed)
+                      attitude_limit_deg=args.attitude_limit, seed=args.seed,
+                      rest_speed=args.rest_tolerance)
     ps.check()
     em = ExperimentModel(vehicle, args.free, _suite(args, vehicle), grid, tie=args.tie or None)
     common.check_output_folder("--out", args.out)
@@ -203,6 +214,13 @@ def _plan(args) -> int:
     say = (lambda m: None) if args.quiet else \
         (lambda m: print(f"[{time.perf_counter() - t0:6.1f} s] {m}", flush=True))
     res = optimize_inputs(em, tank, ps, progress=say)
+    if grid.rest > 0:
+        late = [f"run{r + 1} ({v:.2g} m/s, {w:.2g} rad/s)"
+                for r, (v, w) in enumerate(res.end_rates) if max(v, w) > ps.rest_speed]
+        if late:
+            print(f"warning: --rest {grid.rest:g}: not at rest (within {ps.rest_speed:g} m/s "
+                  f"and rad/s) at the end of {', '.join(late)}; a longer --rest or more "
+                  "--iterations may bring them there", file=sys.stderr, flush=True)
     runs, standard = _plan_scenarios(res, grid, tank, ps, vehicle)
     say("predicting the plan and the standard manoeuvres with the fit's own information")
     plan_pred, std_pred, corners = _predictions(args, vehicle, em, runs, standard, ps.spread,

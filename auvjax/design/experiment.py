@@ -17,7 +17,11 @@ Criteria: ``D`` (log det of the information, maximised), ``A`` (trace of the rel
 covariance, minimised), ``worst`` (the largest relative standard error, as a smooth maximum).
 Constraints, on the predicted path at the planning values and, with ``robust``, at coefficient
 values drawn around them: the vehicle inside the tank's box less a margin, |roll| and |pitch|
-below a limit; enforced by a quadratic penalty that grows until they hold.
+below a limit; enforced by a quadratic penalty that grows until they hold. With a final rest
+(``InputGrid.rest``), the last seconds of every run at 0 V and the run at rest at its end:
+each trial design's last free knots are corrected by Levenberg-Marquardt on the end state
+(:meth:`DesignObjective.settle`, a projection, not differentiated), so that the criterion
+compares designs that can be stopped, and a light penalty holds what the correction leaves.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ from identification.statistics import correlation, covariance
 __all__ = ["Tank", "InputGrid", "ExperimentModel", "PlanSettings", "PlanResult", "parse_tank",
            "optimize_inputs", "criterion_value", "relative_std_errors", "path_margins",
            "coefficient_draws", "DesignObjective", "modal_frequencies", "verdict_excess",
-           "violation", "constraint_penalty"]
+           "violation", "constraint_penalty", "end_rest_penalty"]
 
 CRITERIA = ("D", "A", "worst")
 NUISANCE = ("x", "y", "z", "phi", "theta", "psi",
@@ -123,13 +127,15 @@ class InputGrid:
     """Piecewise-linear voltages on a knot grid: knots at 0, h, 2h, ..., duration.
 
     The voltage at t = 0 is 0 (every run starts at rest); the others are free within
-    [-vmax, vmax] through V = vmax tanh(a) (a unconstrained).
+    [-vmax, vmax] through V = vmax tanh(a) (a unconstrained), except those of the last ``rest``
+    seconds, which are 0 (the run ends with the thrusters off; ``--rest``).
     """
 
     duration: float
     knot_dt: float
     vmax: float
     n_thrusters: int
+    rest: float = 0.0
 
     @property
     def times(self) -> np.ndarray:
@@ -140,6 +146,14 @@ class InputGrid:
     def n_knots(self) -> int:
         return len(self.times)
 
+    @property
+    def free_knots(self) -> np.ndarray:
+        """(K,) True at the knots whose voltage is free: not t = 0, not in the final rest."""
+        t = self.times
+        if not self.rest > 0:
+            return t > 0
+        return (t > 0) & (t < self.duration - self.rest - 1e-9 * self.duration)
+
     def check(self) -> None:
         n = self.duration / self.knot_dt
         if not (self.knot_dt > 0 and abs(n - round(n)) < 1e-9 * max(n, 1) and round(n) >= 1):
@@ -147,10 +161,18 @@ class InputGrid:
                             f"{self.duration:g} s into a whole number of intervals")
         if not (math.isfinite(self.vmax) and self.vmax > 0):
             raise UserError(f"--vmax must be a positive voltage, got {self.vmax!r}")
+        k = self.rest / self.knot_dt
+        if not (math.isfinite(self.rest) and 0 <= self.rest < self.duration - self.knot_dt
+                + 1e-9 and abs(k - round(k)) < 1e-9 * max(k, 1)):
+            raise UserError(f"--rest {self.rest:g} s: must be a whole number of --knot-dt "
+                            f"({self.knot_dt:g} s) intervals, >= 0 and leaving at least one "
+                            f"free knot in the {self.duration:g} s run")
 
     def volts(self, a):
         """Knot voltages (K, n) from the free values a (K - 1, n)."""
         v = self.vmax * jnp.tanh(a)
+        if self.rest > 0:
+            v = v * jnp.asarray(self.free_knots[1:], v.dtype)[:, None]
         return jnp.concatenate([jnp.zeros((1, self.n_thrusters), v.dtype), v], axis=0)
 
     def interpolation(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -338,6 +360,13 @@ class PlanSettings:
             margin: every relative standard error below ``rse_aim`` and every correlation
             within ``corr_aim``. Log det alone trades a pair's correlation for the volume of
             information.
+        rest_speed: with a final rest (``InputGrid.rest``), the largest |velocity| [m/s] and
+            |Euler rate| [rad/s] allowed at the run's end (at the planning values); each trial
+            design's last free knots are corrected towards it (``DesignObjective.settle``)
+            and a penalty acts from 80% of it.
+        rest_weight: that penalty's weight relative to the tank's [s^2]: small, because the
+            correction does most of the work and a heavy penalty makes the screening prefer
+            starts that barely move over informative ones that can be stopped.
         slack, slack_deg: the penalty acts from this far inside the tank's box [m] and the
             attitude limit [deg], so that the optimiser, which settles where the penalty and
             the criterion balance, settles inside the limits themselves.
@@ -361,6 +390,8 @@ class PlanSettings:
     corr_aim: float = 0.9
     slack: float = 0.05
     slack_deg: float = 0.5
+    rest_speed: float = 0.05
+    rest_weight: float = 2.0
     seed: int = 0
 
     def check(self) -> None:
@@ -380,6 +411,9 @@ class PlanSettings:
             raise UserError(f"verdict settings: need verdict_weight >= 0, rse_aim > 0 and "
                             f"0 < corr_aim < 1, got {self.verdict_weight!r}, "
                             f"{self.rse_aim!r}, {self.corr_aim!r}")
+        if not self.rest_speed > 0:
+            raise UserError(f"--rest-tolerance must be > 0 (m/s and rad/s), got "
+                            f"{self.rest_speed!r}")
         if not (0 <= self.slack and 0 <= self.slack_deg < self.attitude_limit_deg):
             raise UserError(f"penalty slack must be >= 0 (and below the attitude limit), got "
                             f"{self.slack!r} m and {self.slack_deg!r} deg")
@@ -406,6 +440,10 @@ class PlanResult:
         margins: per run, the least distance to the tank's walls, floor and surface over the
             path [m] at the planning values, and the same over every constraint draw.
         attitude: per run, the largest |roll| and |pitch| [deg] (planning values).
+        end_rates: per run, the largest |velocity| [m/s] and |Euler rate| [rad/s] at the
+            run's end (planning values); end_rates_draws: the same, largest over the
+            constraint draws and the planning values (the rest is planned at the latter:
+            open-loop inputs stop a vehicle whose coefficients differ only roughly).
     """
 
     volts: np.ndarray
@@ -421,6 +459,8 @@ class PlanResult:
     margins_draws: np.ndarray
     attitude: np.ndarray
     seconds: float
+    end_rates: np.ndarray = None
+    end_rates_draws: np.ndarray = None
 
 
 def coefficient_draws(space: ParameterSpace, n: int, spread: float, seed: int,
@@ -453,6 +493,16 @@ def violation(xs, box, lim, slack_m=0.0, slack_rad=0.0):
     over = jnp.maximum(pos - hi, 0.0) + jnp.maximum(lo - pos, 0.0)
     tilt = jnp.maximum(jnp.abs(ang) - (lim - slack_rad), 0.0) / lim
     return jnp.concatenate([over, tilt], axis=-1)
+
+
+def end_rest_penalty(xs, tol, weight=100.0):
+    """(the penalty on the final state's |velocities| and |Euler rates| (the state's first six)
+    above 0.8 tol, squared, x ``weight`` [s^2] (100: a speed 0.1 m/s too high at the end weighs
+    as much as a path 1 m outside the tank for 1 s); the largest excess over tol itself [m/s
+    or rad/s]). xs (..., T, S)."""
+    rates = jnp.abs(xs[..., -1, :6])
+    over = jnp.maximum(rates - 0.8 * tol, 0.0)
+    return weight * jnp.sum(over * over), jnp.max(jnp.maximum(rates - tol, 0.0))
 
 
 def constraint_penalty(xs, box, lim, dt, slack_m=0.0, slack_rad=0.0):
@@ -493,6 +543,13 @@ class DesignObjective:
                 return jnp.zeros(()), jnp.zeros(())
             return penalty(jax.vmap(lambda th: em.paths(veh, th, v))(draws))
 
+        def own_penalty(xs0):
+            p, vmax = penalty(xs0)
+            if grid.rest > 0:  # the run must end at rest (at the planning values)
+                pr, vr = end_rest_penalty(xs0, ps.rest_speed, ps.rest_weight)
+                p, vmax = p + pr, jnp.maximum(vmax, vr)
+            return p, vmax
+
         def aimed(F, wv):
             """wv x the distance from the verdict (at the planning values)."""
             return wv * verdict_excess(F, ps.rse_aim, ps.corr_aim)
@@ -502,7 +559,7 @@ class DesignObjective:
             Ss, xss = jax.vmap(lambda th: em.run_information(veh, th, v))(thetas)
             c = jnp.mean(jax.vmap(lambda S: criterion_value(F_rest + S, ps.criterion))(Ss))
             c = c + aimed(F_rest + Ss[0], wv)
-            p, vmax = penalty(xss[0])
+            p, vmax = own_penalty(xss[0])
             return c + mu * p, (c, p, vmax, Ss[0])
 
         def at_draws(a, mu):
@@ -519,7 +576,7 @@ class DesignObjective:
         def screen(a, F_rest, mu, wv):
             v = grid.volts(a)
             S, xs0 = em.run_information(veh, em.theta0, v)
-            p0, v0 = penalty(xs0)
+            p0, v0 = own_penalty(xs0)
             p1, v1 = draws_penalty(v)
             c = criterion_value(F_rest + S, ps.criterion) + aimed(F_rest + S, wv)
             return c + mu * (p0 + p1), c, jnp.maximum(v0, v1), S
@@ -527,6 +584,54 @@ class DesignObjective:
         self._screen = jax.jit(screen)
         self.states = jax.jit(lambda a: jax.vmap(lambda th: em.paths(veh, th, grid.volts(a)))(
             jnp.concatenate([em.theta0[None], draws])))
+
+        # With a final rest: the end state's velocities and rates, and their Jacobian in the
+        # last few free knots (forward mode), for the braking correction (``settle``).
+        self._end = None
+        if grid.rest > 0:
+            rows = np.flatnonzero(grid.free_knots[1:])
+            self._rows = jnp.asarray(rows[-min(3, len(rows)):])
+
+            def end_state(b, a):
+                r = em.paths(veh, em.theta0, grid.volts(a.at[self._rows].set(b)))[-1, :6]
+                return r, r
+
+            def end_and_jacobian(a):
+                J, r = jax.jacfwd(end_state, has_aux=True)(a[self._rows], a)
+                return r, J.reshape(r.shape[0], -1)
+
+            self._end = jax.jit(end_and_jacobian)
+
+    def settle(self, a, iterations: int = 8):
+        """The knots a with their last free ones (up to three per thruster) corrected so that
+        the run ends at rest, as far as the thrusters can bring it there: Levenberg-Marquardt
+        on the end state's velocities and Euler rates (at the planning values) in those
+        knots; a unchanged without a final rest. Not differentiated: a projection that the
+        descent applies to each trial and the screening to each start, so that the criterion
+        compares designs that end at rest (with a penalty alone the descent braked by small
+        steps: on AUViking's four 30 s runs, --rest 2.5, from 0.38 to 0.13 m/s in 40
+        iterations, and the screening, ranking starts by that penalty, chose ones that barely
+        rocked: roll damping 42%)."""
+        if self._end is None:
+            return a
+        tol = 0.5 * self.ps.rest_speed
+        r, J = (np.asarray(x) for x in self._end(a))
+        cost, lam = float(r @ r), 1e-3
+        for _ in range(iterations):
+            if np.max(np.abs(r)) <= tol:
+                break
+            JtJ = J.T @ J
+            step = np.linalg.solve(JtJ + lam * (np.diag(np.diag(JtJ)) + 1e-12 * np.trace(JtJ)
+                                                * np.eye(len(JtJ))), J.T @ r)
+            b = np.clip(np.asarray(a[self._rows]) - step.reshape(len(self._rows), -1),
+                        -3.0, 3.0)
+            a1 = a.at[self._rows].set(jnp.asarray(b, a.dtype))
+            r1, J1 = (np.asarray(x) for x in self._end(a1))
+            if np.all(np.isfinite(r1)) and float(r1 @ r1) < cost:
+                a, r, J, cost, lam = a1, r1, J1, float(r1 @ r1), lam / 3.0
+            else:
+                lam *= 4.0
+        return a
 
     def compile_in_background(self, a, F_rest, mu) -> None:
         """Start compiling the gradient programs in threads (XLA releases the GIL), so that
@@ -634,7 +739,13 @@ def _modal_design(rng, grid: InputGrid, freqs, directions):
     phases. Roll and pitch damping act only while the vehicle rocks, and the restoring moment
     makes rocking at resonance the cheapest way to large angles; white-noise starts reach it
     rarely. A thruster that pushes vertically gets a small steady part: a neutral vehicle under
-    a steady vertical thrust reaches the floor or the surface within a run."""
+    a steady vertical thrust reaches the floor or the surface within a run.
+
+    With a final rest (``grid.rest``) the run must end still, and the rocking decays slowly by
+    itself (quadratic damping; AUViking's thrusters have no arm about roll or pitch to stop
+    it): the sine's phase flips at 50-75% of the time before the rest, so that the same input
+    that built the rocking up takes it out again, and the steady part reverses for the last
+    10-20% of it, to brake."""
     t = grid.times[1:, None]
     n = grid.n_thrusters
     w = float(rng.choice(freqs)) * rng.uniform(0.8, 1.05)
@@ -642,7 +753,13 @@ def _modal_design(rng, grid: InputGrid, freqs, directions):
     steady = rng.uniform(-1.0, 1.0, n) * (2.0 / 3.0 * (1.0 - vertical) + 0.125 * vertical)
     amp = rng.uniform(0.0, 5.0 / 6.0, n)
     phase = rng.uniform(0.0, 2.0 * np.pi, n)
-    v = np.clip(steady + amp * np.sin(w * t + phase), -0.96, 0.96)
+    flip = np.ones_like(t)
+    brake = np.ones_like(t)
+    if grid.rest > 0:
+        free = grid.duration - grid.rest
+        flip = np.where(t < rng.uniform(0.5, 0.75) * free, 1.0, -1.0)
+        brake = np.where(t < rng.uniform(0.8, 0.9) * free, 1.0, -1.0)
+    v = np.clip(steady * brake + amp * flip * np.sin(w * t + phase), -0.96, 0.96)
     return jnp.asarray(np.arctanh(v))
 
 
@@ -686,7 +803,14 @@ def optimize_inputs(em: ExperimentModel, tank: Tank, ps: PlanSettings,
         paths=xs_all[0], t=em.times, margins=path_margins(xs_all[0], tank),
         margins_draws=path_margins(xs_all, tank).min(axis=0),
         attitude=np.degrees(np.abs(xs_all[0][..., st.ANGLES][..., :2]).max(axis=1)),
-        seconds=time.perf_counter() - t0)
+        seconds=time.perf_counter() - t0,
+        end_rates=_end_rates(xs_all[0]), end_rates_draws=_end_rates(xs_all).max(axis=0))
+
+
+def _end_rates(xs) -> np.ndarray:
+    """(..., R, 2): each run's largest |velocity| and |Euler rate| at its end."""
+    end = np.abs(np.asarray(xs)[..., -1, :6])
+    return np.stack([end[..., :3].max(axis=-1), end[..., 3:].max(axis=-1)], axis=-1)
 
 
 def _screen_starts(obj, ps, shape, prior, mu, rng, progress):
@@ -705,6 +829,7 @@ def _screen_starts(obj, ps, shape, prior, mu, rng, progress):
                 a = _modal_design(rng, em.grid, freqs, directions)
             else:
                 a = _random_design(rng, shape)
+            a = obj.settle(a)
             val, c, vmax, Sj = obj.screen(a, F_rest, mu)
             if best is None or float(val) < best[0]:
                 best = (float(val), a, Sj, float(c), float(vmax))
@@ -730,6 +855,7 @@ def _descend(obj, ps, A, S, prior, mu, progress):
             (val, (c, p, vmax, Sr)), g = obj.gradient(opt[r].a, F_rest, mu, aim=True)
             if np.all(np.isfinite(np.asarray(g))):
                 a_new, state = opt[r].trial(g)
+                a_new = obj.settle(a_new)
                 val1, _, vmax1, S1 = obj.screen(a_new, F_rest, mu, aim=True)
                 if float(val1) < float(val):
                     opt[r].accept(a_new, state)

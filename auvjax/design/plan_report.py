@@ -45,7 +45,8 @@ def _authority(vehicle, axis: int) -> float:
     return max(arms, default=0.0)
 
 
-def _why(i: int, plan_pred, vehicle=None, result=None, limit_deg=None) -> list[str]:
+def _why(i: int, plan_pred, vehicle=None, result=None, limit_deg=None,
+         rest: float = 0.0) -> list[str]:
     """Why coefficient i stays poorly determined, from the plan itself: the coefficient it is
     most correlated with and, for rotational drag, how much the runs excite that axis."""
     import numpy as np
@@ -75,6 +76,10 @@ def _why(i: int, plan_pred, vehicle=None, result=None, limit_deg=None) -> list[s
             out.append(f"no thruster has a moment arm about the body's {_AXES[axis]} axis "
                        f"(largest {arm:.2g} m): the inputs reach {_AXES[axis]} only through "
                        "its coupling with the other motions")
+            if rest > 0 and axis < 2:
+                out.append(f"every run must end at rest (--rest {rest:g}), and {_AXES[axis]} "
+                           "that the inputs cannot stop dies out slowly by itself (quadratic "
+                           "damping), so the runs can rock little; without --rest they may")
         else:
             out.append(f"the thrusters' largest moment arm about that axis is {arm:.3g} m")
     if est.name.endswith(".gamma") and result is not None and len(result.times) > 1:
@@ -85,13 +90,15 @@ def _why(i: int, plan_pred, vehicle=None, result=None, limit_deg=None) -> list[s
     return out
 
 
-def not_reached(plan_pred, vehicle=None, result=None, limit_deg=None) -> list[dict]:
+def not_reached(plan_pred, vehicle=None, result=None, limit_deg=None,
+                rest: float = 0.0) -> list[dict]:
     """The coefficients the plan leaves unidentifiable: the best relative standard error it
     reaches and why (the fit's verdict: too large an error, or a correlation; then what the
     plan shows of the cause: the most correlated coefficient and, for rotational drag, the
     attitude the runs reach and the thrusters' moment arm about that axis)."""
     return [{"name": e.name, "best_relative_std_error": _num(e.relative_std_error),
-             "reason": "; ".join([*e.reasons, *_why(i, plan_pred, vehicle, result, limit_deg)])}
+             "reason": "; ".join([*e.reasons,
+                                  *_why(i, plan_pred, vehicle, result, limit_deg, rest)])}
             for i, e in enumerate(plan_pred.estimates) if not e.identifiable]
 
 
@@ -118,7 +125,9 @@ def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, se
         "tank": {"length_m": tank.length, "width_m": tank.width, "depth_m": tank.depth,
                  "start_m": list(s), "margin_m": tank.margin},
         "runs": settings.runs, "run_duration_s": grid.duration, "knot_dt_s": grid.knot_dt,
-        "vmax_V": grid.vmax, "criterion": settings.criterion, "seed": settings.seed,
+        "vmax_V": grid.vmax, "rest_s": grid.rest, "rest_tolerance": settings.rest_speed,
+        "criterion": settings.criterion,
+        "seed": settings.seed,
         "robust_draws": settings.robust, "spread": settings.spread,
         "attitude_limit_deg": settings.attitude_limit_deg,
         "plan": {
@@ -129,12 +138,18 @@ def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, se
             "tank_margin_over_draws_m": [_num(m) for m in result.margins_draws],
             "max_abs_roll_deg": [_num(a[0]) for a in result.attitude],
             "max_abs_pitch_deg": [_num(a[1]) for a in result.attitude],
+            **({"end_speed_m_s": [_num(e[0]) for e in result.end_rates],
+                "end_rate_rad_s": [_num(e[1]) for e in result.end_rates],
+                "end_speed_over_draws_m_s": [_num(e[0]) for e in result.end_rates_draws],
+                "end_rate_over_draws_rad_s": [_num(e[1]) for e in result.end_rates_draws]}
+               if grid.rest > 0 and result.end_rates is not None else {}),
             "optimizer_relative_std_errors": {
                 n: _num(r) for n, r in zip(result.names, result.rse, strict=True)},
         },
         "standard": {"runs": list(standard_runs), "criteria": _criteria(std_pred),
                      "parameters": _parameters(std_pred)},
-        "not_reached": not_reached(plan_pred, vehicle, result, settings.attitude_limit_deg),
+        "not_reached": not_reached(plan_pred, vehicle, result, settings.attitude_limit_deg,
+                                   grid.rest),
         "optimizer": {"seconds": result.seconds, "iterations": len(result.history),
                       "history": [{"criterion": _num(c), "largest_violation": _num(v),
                                    "penalty_weight": _num(m)} for c, v, m in result.history]},
@@ -143,6 +158,32 @@ def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, se
 
 def _pct(x) -> str:
     return "inf" if x is None else f"{100 * x:.3g}%"
+
+
+def rest_lines(rep: dict, plan: dict) -> list[str]:
+    """With a final rest (``rest_s`` > 0): the report's paragraph on how each run ends, the
+    runs not at rest within the tolerance named; none without."""
+    if not rep.get("rest_s") or "end_speed_m_s" not in plan:
+        return []
+    tol = rep["rest_tolerance"]
+    late = [f for f, v, w in zip(plan["files"], plan["end_speed_m_s"], plan["end_rate_rad_s"],
+                                 strict=True) if v > tol or w > tol]
+    out = ["", f"The end of every run (the last {rep['rest_s']:g} s at 0 V; at rest: "
+            f"|velocity| and |Euler rates| within {tol:g} m/s and rad/s): largest |velocity| "
+            + ", ".join(f"{v:.2g}" for v in plan["end_speed_m_s"])
+            + " m/s, largest |Euler rate| "
+            + ", ".join(f"{v:.2g}" for v in plan["end_rate_rad_s"]) + " rad/s; "
+            + (f"**not at rest at the end of {', '.join(late)}**: the thrusters cannot stop "
+               "it there from the plan's last free knots (a longer --rest, or more "
+               "--iterations, may)." if late else "every run ends at rest.")]
+    if "end_speed_over_draws_m_s" in plan:
+        out[-1] += (" Over the coefficient draws (the inputs are open loop, planned to stop "
+                    "the vehicle at the planning values): largest |velocity| "
+                    + ", ".join(f"{v:.2g}" for v in plan["end_speed_over_draws_m_s"])
+                    + " m/s, largest |Euler rate| "
+                    + ", ".join(f"{v:.2g}" for v in plan["end_rate_over_draws_rad_s"])
+                    + " rad/s.")
+    return out
 
 
 def report_markdown(rep: dict, figures: Sequence[str], command: str) -> str:
@@ -155,7 +196,9 @@ def report_markdown(rep: dict, figures: Sequence[str], command: str) -> str:
          f"{rep['runs']} runs of {rep['run_duration_s']:g} s in a {t['length_m']:g} m x "
          f"{t['width_m']:g} m x {t['depth_m']:g} m tank, each from rest at "
          f"({', '.join(f'{v:g}' for v in t['start_m'])}) m; voltages piecewise linear on "
-         f"{rep['knot_dt_s']:g} s knots within +-{rep['vmax_V']:g} V; sensors "
+         f"{rep['knot_dt_s']:g} s knots within +-{rep['vmax_V']:g} V"
+         + (f", the last {rep['rest_s']:g} s at 0 V and at rest at the end"
+            if rep.get("rest_s") else "") + "; sensors "
          f"`{rep['sensors']}`; criterion {rep['criterion']}{robust}; "
          f"seed {rep['seed']}. Runs: {', '.join(f'`{f}`' for f in rep['plan']['files'])}.",
          "", "Predicted relative standard errors (the fit's information, initial pose and "
@@ -202,6 +245,7 @@ def report_markdown(rep: dict, figures: Sequence[str], command: str) -> str:
     for i, f in enumerate(p["files"]):
         L.append(f"| {f} | {p['tank_margin_m'][i]:.3g} | {p['tank_margin_over_draws_m'][i]:.3g} "
                  f"| {p['max_abs_roll_deg'][i]:.3g} | {p['max_abs_pitch_deg'][i]:.3g} |")
+    L += rest_lines(rep, p)
     L += ["", f"The coefficient draws: every free value x (1 +- {rep['spread']:g}) and "
           "log-uniform draws within that range. Optimiser: "
           f"{rep['optimizer']['iterations']} iterations, {rep['optimizer']['seconds']:.0f} s.",
