@@ -251,6 +251,33 @@ def test_tank_box_and_margins():
         ex.parse_tank("20x8x4", "0.2,4,2")
 
 
+def test_depth_range_narrows_the_box_and_is_checked():
+    """--depth 1,2.5 from a start at 2 m: the allowed heave is -1..+0.5 m (the range inside
+    the margin-less-surface 0.5..3.5 m); the violation counts the range; the range, the start
+    outside it and a malformed value are refused by name."""
+    tank = ex.parse_tank("20x8x4", margin=0.5, depth="1,2.5")
+    np.testing.assert_allclose(tank.box(), [[-9.5, 9.5], [-3.5, 3.5], [-1.0, 0.5]])
+    np.testing.assert_allclose(ex.parse_tank("20x8x4", depth="0.2,3.9").box()[2], [-1.5, 1.5])
+    xs = np.zeros((2, st.size(3)))
+    xs[1, st.POS] = [0.0, 0.0, 0.7]  # 2.7 m deep: 0.2 m below the range
+    v = np.asarray(ex.violation(jnp.asarray(xs), jnp.asarray(tank.box()), 0.5))
+    assert v.max() == pytest.approx(0.2)
+    for depth, what in [("1", "SHALLOWEST,DEEPEST"), ("2,1", "shallowest < deepest"),
+                        ("1,5", "<= the tank's depth 4"), ("2.5,3", "start depth 2 m")]:
+        with pytest.raises(UserError, match=f"--depth.*{what}"):
+            ex.parse_tank("20x8x4", depth=depth)
+
+
+def test_report_says_which_runs_keep_the_depth_range():
+    from auvjax.design.plan_report import depth_lines
+
+    plan = {"files": ["run1.toml", "run2.toml"], "depth_span_m": [[1.2, 2.4], [0.9, 2.0]]}
+    line = depth_lines({"tank": {"depth_range_m": [1.0, 2.5]}}, plan)[-1]
+    assert line == ("Depth range 1-2.5 m (`--depth`); the runs' depths at the planning values: "
+                    "run1.toml 1.20-2.40 m, run2.toml 0.90-2.00 m; **outside it: run2.toml**.")
+    assert depth_lines({"tank": {}}, plan) == []
+
+
 def test_penalty_acts_from_the_slack_and_violation_counts_the_limits():
     """A path 3 cm inside the far wall's margin and at 29.8 deg of pitch (limit 30): no
     violation of the limits, yet a penalty from 5 cm and 0.5 deg inside them, of the size the
@@ -510,7 +537,9 @@ def test_plan_command_refuses_bad_input_before_compute(suite_file, tmp_path, cap
              (["--tank", "20x8x4", "--duration", "30", "--rest", "2", "--out",
                str(tmp_path / "p")], "--rest 2 s: must be a whole number of --knot-dt (1.25 s)"),
              (["--tank", "20x8x4", "--rest", "2.5", "--rest-tolerance", "0", "--out",
-               str(tmp_path / "p")], "--rest-tolerance must be > 0")]
+               str(tmp_path / "p")], "--rest-tolerance must be > 0"),
+             (["--tank", "20x8x4", "--depth", "3,1", "--out", str(tmp_path / "p")],
+              "--depth 3,1: need 0 <= shallowest < deepest")]
     for extra, what in cases:
         assert main(base + extra) == 2
         err = capsys.readouterr().err

@@ -4,13 +4,14 @@ Planning (``--tank``): ``auvjax plan VEHICLE --free SPEC --sensors SUITE --tank 
 --duration 30 --out plan/`` optimises each run's thruster voltages (piecewise linear on a knot
 grid, |V| <= ``--vmax``, from rest at ``--start``) for the most information about the free
 coefficients (``--criterion`` D, A or worst), keeping the predicted path inside the tank less
-``--tank-margin`` and the roll and pitch below ``--attitude-limit``, also at coefficients
-``--spread`` away from the vehicle file's, and with ``--rest S`` every run's last S seconds at
-0 V and the run at rest at its end (:mod:`auvjax.design.experiment`). It writes
-``plan/run1.toml``, ... (scenarios ``auvjax simulate`` takes), ``plan/report.json`` and
-``plan/report.md`` (per coefficient the predicted relative standard error of the plan and of
-the standard dive, surge, turn and zigzag with the same sensors and total duration, the
-criteria, the margins) and the figures ``inputs.png``, ``paths.png``, ``errors.png``.
+``--tank-margin`` (and within ``--depth MIN,MAX`` if given) and the roll and pitch below
+``--attitude-limit``, also at coefficients ``--spread`` away from the vehicle file's, and with
+``--rest S`` every run's last S seconds at 0 V and the run at rest at its end
+(:mod:`auvjax.design.experiment`). It writes ``plan/run1.toml``, ... (scenarios ``auvjax
+simulate`` takes), ``plan/report.json`` and ``plan/report.md`` (per coefficient the predicted
+relative standard error of the plan and of the standard dive, surge, turn and zigzag with the
+same sensors and total duration, the criteria, the margins) and the figures ``inputs.png``,
+``paths.png``, ``errors.png``.
 
 Prediction only (``--evaluate RUNS``): the runs (the standard identification manoeuvres
 ``dive``, ``surge``, ``turn``, ``zigzag`` of ``auvjax make-logs``, or scenario TOML files),
@@ -67,6 +68,9 @@ def _register_planning(p) -> None:
                    "along the length [m] (default: the tank's centre)")
     g.add_argument("--tank-margin", type=float, default=0.5, metavar="M",
                    help="distance the path keeps from walls, floor and surface (default 0.5 m)")
+    g.add_argument("--depth", metavar="MIN,MAX", help="depths [m] the vehicle keeps between "
+                   "besides (a camera's field, a tether; default: the floor and the surface "
+                   "less --tank-margin)")
     g.add_argument("--runs", type=int, default=4, help="number of runs (default 4)")
     g.add_argument("--duration", type=float, default=30.0, help="length of each run [s] "
                    "(default 30)")
@@ -181,7 +185,7 @@ def _plan_inputs(args, vehicle):
         raise UserError("plan --tank: --out DIR is required (the run files, report, figures)")
     if args.report:
         raise UserError("plan --tank writes DIR/report.json; --report is for --evaluate")
-    tank = parse_tank(args.tank, args.start, args.tank_margin)
+    tank = parse_tank(args.tank, args.start, args.tank_margin, args.depth)
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     grid = InputGrid(float(args.duration), float(args.knot_dt), float(args.vmax),

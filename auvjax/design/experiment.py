@@ -16,12 +16,13 @@ roll and pitch damping need and white noise rarely gives.
 Criteria: ``D`` (log det of the information, maximised), ``A`` (trace of the relative
 covariance, minimised), ``worst`` (the largest relative standard error, as a smooth maximum).
 Constraints, on the predicted path at the planning values and, with ``robust``, at coefficient
-values drawn around them: the vehicle inside the tank's box less a margin, |roll| and |pitch|
-below a limit; enforced by a quadratic penalty that grows until they hold. With a final rest
-(``InputGrid.rest``), the last seconds of every run at 0 V and the run at rest at its end:
-each trial design's last free knots are corrected by Levenberg-Marquardt on the end state
-(:meth:`DesignObjective.settle`, a projection, not differentiated), so that the criterion
-compares designs that can be stopped, and a light penalty holds what the correction leaves.
+values drawn around them: the vehicle inside the tank's box less a margin (and within a
+depth range if given), |roll| and |pitch| below a limit; enforced by a quadratic penalty
+that grows until they hold. With a final rest (``InputGrid.rest``), the last seconds of
+every run at 0 V and the run at rest at its end: each trial design's last free knots are
+corrected by Levenberg-Marquardt on the end state (:meth:`DesignObjective.settle`, a
+projection, not differentiated), so that the criterion compares designs that can be
+stopped, and a light penalty holds what the correction leaves.
 """
 
 from __future__ import annotations
@@ -66,6 +67,9 @@ class Tank:
         start: (x, y, z) of the start point [m]; default the tank's centre.
         margin: the distance the predicted path keeps from every wall, the floor and the
             surface [m].
+        depth_range: (shallowest, deepest) depth [m] the CG keeps to besides (``--depth``:
+            a camera's field, a tether, a sensor that must stay submerged); None: the floor and
+            the surface less the margin only.
     """
 
     length: float
@@ -73,6 +77,7 @@ class Tank:
     depth: float
     start: tuple | None = None
     margin: float = 0.5
+    depth_range: tuple | None = None
 
     def start_point(self) -> tuple[float, float, float]:
         if self.start is not None:
@@ -83,7 +88,11 @@ class Tank:
         """(3, 2): the allowed displacement from the start point, (lo, hi) per axis [m]."""
         s = self.start_point()
         size = (self.length, self.width, self.depth)
-        return np.array([[self.margin - s[i], size[i] - self.margin - s[i]] for i in range(3)])
+        box = np.array([[self.margin - s[i], size[i] - self.margin - s[i]] for i in range(3)])
+        if self.depth_range is not None:
+            box[2] = (max(box[2, 0], self.depth_range[0] - s[2]),
+                      min(box[2, 1], self.depth_range[1] - s[2]))
+        return box
 
     def check(self) -> None:
         for name in ("length", "width", "depth"):
@@ -92,6 +101,15 @@ class Tank:
                 raise UserError(f"--tank: {name} must be a positive number of metres, got {v!r}")
         if not (math.isfinite(self.margin) and self.margin >= 0):
             raise UserError(f"--tank-margin must be >= 0, got {self.margin!r}")
+        if self.depth_range is not None:
+            d0, d1 = self.depth_range
+            if not (math.isfinite(d0) and math.isfinite(d1) and 0 <= d0 < d1 <= self.depth):
+                raise UserError(f"--depth {d0:g},{d1:g}: need 0 <= shallowest < deepest <= the "
+                                f"tank's depth {self.depth:g} m")
+            z = self.start_point()[2]
+            if not d0 < z < d1:
+                raise UserError(f"--depth {d0:g},{d1:g}: the start depth {z:g} m is outside "
+                                "it (--start X,Y,Z)")
         lo, hi = self.box().T
         if np.any(lo >= 0) or np.any(hi <= 0):
             s = self.start_point()
@@ -100,8 +118,10 @@ class Tank:
                             f"{self.length:g} x {self.width:g} x {self.depth:g} m tank")
 
 
-def parse_tank(text: str, start: str | None = None, margin: float = 0.5) -> Tank:
-    """``LxWxD`` (metres) and an optional ``X,Y,Z`` start point -> :class:`Tank` (checked)."""
+def parse_tank(text: str, start: str | None = None, margin: float = 0.5,
+               depth: str | None = None) -> Tank:
+    """``LxWxD`` (metres), an optional ``X,Y,Z`` start point and an optional ``MIN,MAX`` depth
+    range -> :class:`Tank` (checked)."""
     parts = text.lower().replace(" ", "").split("x")
     try:
         dims = [float(p) for p in parts]
@@ -117,7 +137,16 @@ def parse_tank(text: str, start: str | None = None, margin: float = 0.5) -> Tank
             st_pt = ()
         if len(st_pt) != 3 or not all(math.isfinite(v) for v in st_pt):
             raise UserError(f"--start {start!r}: expected X,Y,Z in metres")
-    tank = Tank(*dims, start=st_pt, margin=float(margin))
+    rng = None
+    if depth is not None:
+        try:
+            rng = tuple(float(p) for p in depth.split(","))
+        except ValueError:
+            rng = ()
+        if len(rng) != 2:
+            raise UserError(f"--depth {depth!r}: expected SHALLOWEST,DEEPEST in metres, "
+                            "e.g. 1,3")
+    tank = Tank(*dims, start=st_pt, margin=float(margin), depth_range=rng)
     tank.check()
     return tank
 
@@ -585,22 +614,25 @@ class DesignObjective:
         self.states = jax.jit(lambda a: jax.vmap(lambda th: em.paths(veh, th, grid.volts(a)))(
             jnp.concatenate([em.theta0[None], draws])))
 
-        # With a final rest: the end state's velocities and rates, and their Jacobian in the
-        # last few free knots (forward mode), for the braking correction (``settle``).
-        self._end = None
-        if grid.rest > 0:
-            rows = np.flatnonzero(grid.free_knots[1:])
-            self._rows = jnp.asarray(rows[-min(3, len(rows)):])
+        self._end = self._end_program() if grid.rest > 0 else None
 
-            def end_state(b, a):
-                r = em.paths(veh, em.theta0, grid.volts(a.at[self._rows].set(b)))[-1, :6]
-                return r, r
+    def _end_program(self):
+        """With a final rest: the end state's velocities and Euler rates, and their Jacobian
+        in the last few free knots (forward mode), for the braking correction (``settle``)."""
+        em, grid = self.em, self.em.grid
+        rows = np.flatnonzero(grid.free_knots[1:])
+        self._rows = jnp.asarray(rows[-min(3, len(rows)):])
 
-            def end_and_jacobian(a):
-                J, r = jax.jacfwd(end_state, has_aux=True)(a[self._rows], a)
-                return r, J.reshape(r.shape[0], -1)
+        def end_state(b, a):
+            v = grid.volts(a.at[self._rows].set(b))
+            r = em.paths(em.vehicle, em.theta0, v)[-1, :6]
+            return r, r
 
-            self._end = jax.jit(end_and_jacobian)
+        def end_and_jacobian(a):
+            J, r = jax.jacfwd(end_state, has_aux=True)(a[self._rows], a)
+            return r, J.reshape(r.shape[0], -1)
+
+        return jax.jit(end_and_jacobian)
 
     def settle(self, a, iterations: int = 8):
         """The knots a with their last free ones (up to three per thruster) corrected so that

@@ -58,6 +58,9 @@ def plot_paths(path, result, tank):
             p = result.paths[r][:, st.POS] + s
             line, = ax.plot(p[:, i], p[:, j], label=f"run {r + 1}")
         ax.plot(s[i], s[j], "k*", ms=10)
+        if j == 2 and tank.depth_range is not None:
+            for d in tank.depth_range:
+                ax.axhline(d, color="tab:red", ls="--", lw=1)
         ax.set_xlim(-0.5, w + 0.5)
         ax.set_ylim(-0.5, h + 0.5)
         ax.set_aspect("equal")
@@ -68,7 +71,8 @@ def plot_paths(path, result, tank):
     side.set_ylabel("depth z [m]")
     side.invert_yaxis()
     top.legend(loc="upper right", fontsize=8)
-    top.set_title("predicted paths (planning values); dotted: the margin")
+    top.set_title("predicted paths (planning values); dotted: the margin"
+                  + ("; dashed: the depth range" if tank.depth_range is not None else ""))
     fig.tight_layout()
     return _finish(fig, path)
 

@@ -123,7 +123,9 @@ def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, se
     return {
         "vehicle": vehicle.name, "free": free, "sensors": sensors,
         "tank": {"length_m": tank.length, "width_m": tank.width, "depth_m": tank.depth,
-                 "start_m": list(s), "margin_m": tank.margin},
+                 "start_m": list(s), "margin_m": tank.margin,
+                 **({"depth_range_m": list(tank.depth_range)}
+                    if tank.depth_range is not None else {})},
         "runs": settings.runs, "run_duration_s": grid.duration, "knot_dt_s": grid.knot_dt,
         "vmax_V": grid.vmax, "rest_s": grid.rest, "rest_tolerance": settings.rest_speed,
         "criterion": settings.criterion,
@@ -138,6 +140,8 @@ def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, se
             "tank_margin_over_draws_m": [_num(m) for m in result.margins_draws],
             "max_abs_roll_deg": [_num(a[0]) for a in result.attitude],
             "max_abs_pitch_deg": [_num(a[1]) for a in result.attitude],
+            **({"depth_span_m": _depth_span(result.paths, s)}
+               if tank.depth_range is not None else {}),
             **({"end_speed_m_s": [_num(e[0]) for e in result.end_rates],
                 "end_rate_rad_s": [_num(e[1]) for e in result.end_rates],
                 "end_speed_over_draws_m_s": [_num(e[0]) for e in result.end_rates_draws],
@@ -158,6 +162,31 @@ def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, se
 
 def _pct(x) -> str:
     return "inf" if x is None else f"{100 * x:.3g}%"
+
+
+def _depth_span(paths, start) -> list[list[float]]:
+    """Per run, the shallowest and deepest depth of the CG over the path [m] (planning
+    values)."""
+    import numpy as np
+
+    from auvjax import state as st
+
+    z = np.asarray(paths)[..., st.POS][..., 2] + start[2]
+    return [[_num(float(r.min())), _num(float(r.max()))] for r in z]
+
+
+def depth_lines(rep: dict, plan: dict) -> list[str]:
+    """With ``--depth``: the report's line on each run's depths against the range."""
+    rng = rep["tank"].get("depth_range_m")
+    if rng is None or "depth_span_m" not in plan:
+        return []
+    out = [f"{f} {a:.2f}-{b:.2f} m" for f, (a, b) in zip(plan["files"], plan["depth_span_m"],
+                                                          strict=True)]
+    bad = [f for f, (a, b) in zip(plan["files"], plan["depth_span_m"], strict=True)
+           if a < rng[0] or b > rng[1]]
+    return ["", f"Depth range {rng[0]:g}-{rng[1]:g} m (`--depth`); the runs' depths at the "
+            f"planning values: {', '.join(out)}"
+            + (f"; **outside it: {', '.join(bad)}**." if bad else ".")]
 
 
 def rest_lines(rep: dict, plan: dict) -> list[str]:
@@ -245,6 +274,7 @@ def report_markdown(rep: dict, figures: Sequence[str], command: str) -> str:
     for i, f in enumerate(p["files"]):
         L.append(f"| {f} | {p['tank_margin_m'][i]:.3g} | {p['tank_margin_over_draws_m'][i]:.3g} "
                  f"| {p['max_abs_roll_deg'][i]:.3g} | {p['max_abs_pitch_deg'][i]:.3g} |")
+    L += depth_lines(rep, p)
     L += rest_lines(rep, p)
     L += ["", f"The coefficient draws: every free value x (1 +- {rep['spread']:g}) and "
           "log-uniform draws within that range. Optimiser: "
