@@ -118,34 +118,28 @@ class Tank:
                             f"{self.length:g} x {self.width:g} x {self.depth:g} m tank")
 
 
+def _numbers(text: str, sep: str, n: int) -> tuple | None:
+    """``n`` numbers separated by ``sep``, or None if the text is not that."""
+    try:
+        out = tuple(float(p) for p in text.split(sep))
+    except ValueError:
+        return None
+    return out if len(out) == n else None
+
+
 def parse_tank(text: str, start: str | None = None, margin: float = 0.5,
                depth: str | None = None) -> Tank:
     """``LxWxD`` (metres), an optional ``X,Y,Z`` start point and an optional ``MIN,MAX`` depth
     range -> :class:`Tank` (checked)."""
-    parts = text.lower().replace(" ", "").split("x")
-    try:
-        dims = [float(p) for p in parts]
-    except ValueError:
-        dims = []
-    if len(dims) != 3:
+    dims = _numbers(text.lower().replace(" ", ""), "x", 3)
+    if dims is None:
         raise UserError(f"--tank {text!r}: expected LENGTHxWIDTHxDEPTH in metres, e.g. 20x8x4")
-    st_pt = None
-    if start is not None:
-        try:
-            st_pt = tuple(float(p) for p in start.split(","))
-        except ValueError:
-            st_pt = ()
-        if len(st_pt) != 3 or not all(math.isfinite(v) for v in st_pt):
-            raise UserError(f"--start {start!r}: expected X,Y,Z in metres")
-    rng = None
-    if depth is not None:
-        try:
-            rng = tuple(float(p) for p in depth.split(","))
-        except ValueError:
-            rng = ()
-        if len(rng) != 2:
-            raise UserError(f"--depth {depth!r}: expected SHALLOWEST,DEEPEST in metres, "
-                            "e.g. 1,3")
+    st_pt = None if start is None else _numbers(start, ",", 3)
+    if start is not None and (st_pt is None or not all(math.isfinite(v) for v in st_pt)):
+        raise UserError(f"--start {start!r}: expected X,Y,Z in metres")
+    rng = None if depth is None else _numbers(depth, ",", 2)
+    if depth is not None and rng is None:
+        raise UserError(f"--depth {depth!r}: expected SHALLOWEST,DEEPEST in metres, e.g. 1,3")
     tank = Tank(*dims, start=st_pt, margin=float(margin), depth_range=rng)
     tank.check()
     return tank
