@@ -110,22 +110,31 @@ def test_rows_equal_single_simulations(auviking, grid4, surge4):
 
 
 @pytest.mark.slow
-def test_compiled_ahead_is_used_when_it_is_the_same_program(auviking, grid4, surge4):
+def test_compiled_ahead_is_used_when_it_is_the_same_program(auviking, grid4, surge4,
+                                                            monkeypatch):
     """A chunk program compiled in a thread (``--dt auto`` compiles one for its largest step
     while it chooses) is what the sweep runs if it was made for the same steps, outputs,
-    blocks and columns, giving the same rows; one for another step is not used."""
+    blocks and columns, giving the same rows, without compiling again; one for another step
+    is not used."""
     res, _ = surge4
     ahead = sw.compile_sweep(auviking, SURGE, grid4, block=BLOCK, background=True)
+    compiles = []
+    real = sw._Engine.lower_and_compile
+    monkeypatch.setattr(sw._Engine, "lower_and_compile",
+                        lambda self: compiles.append(self.key) or real(self))
     again = sw.sweep(auviking, SURGE, grid4, block=BLOCK, compiled=ahead)
     np.testing.assert_array_equal(again.values, res.values)
-    assert again.compile_s <= ahead.result()[1]  # it waited for the thread, did not compile
+    assert compiles == []  # it waited for the thread's program (not a timing: the cache
+    # can make a compile faster than the wait)
     other = sw.compile_sweep(auviking, SURGE.with_times(dt=2e-3), grid4, block=BLOCK)
     assert other.key != ahead.key
     same = sw.compile_sweep(set_values(auviking, {"body.mass": 40.0}), SURGE, grid4,
                             block=BLOCK)
     assert same.key == ahead.key  # values are arguments, not part of the program
+    compiles.clear()
     np.testing.assert_array_equal(
         sw.sweep(auviking, SURGE, grid4, block=BLOCK, compiled=other).values, res.values)
+    assert len(compiles) == 1  # another step's program: compiled for this one
 
 
 @pytest.mark.parametrize("n, block", [(1, 8), (100, 104), (576, 576), (577, 296), (1500, 376),
