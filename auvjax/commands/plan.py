@@ -194,7 +194,7 @@ def _plan_inputs(args, vehicle):
     ps = PlanSettings(runs=args.runs, criterion=args.criterion, iterations=args.iterations,
                       starts=args.starts, robust=args.robust, spread=args.spread,
                       attitude_limit_deg=args.attitude_limit, seed=args.seed,
-                      rest_speed=args.rest_tolerance)
+                      rest_tolerance=args.rest_tolerance)
     ps.check()
     em = ExperimentModel(vehicle, args.free, _suite(args, vehicle), grid, tie=args.tie or None)
     common.check_output_folder("--out", args.out)
@@ -209,7 +209,7 @@ def _plan_inputs(args, vehicle):
 
 
 def _plan(args) -> int:
-    from auvjax.design.experiment import optimize_inputs
+    from auvjax.design.experiment import not_at_rest, optimize_inputs
 
     t0 = time.perf_counter()
     vehicle = common.load_vehicle_with_overrides(args.vehicle, [])
@@ -219,10 +219,10 @@ def _plan(args) -> int:
         (lambda m: print(f"[{time.perf_counter() - t0:6.1f} s] {m}", flush=True))
     res = optimize_inputs(em, tank, ps, progress=say)
     if grid.rest > 0:
-        late = [f"run{r + 1} ({v:.2g} m/s, {w:.2g} rad/s)"
-                for r, (v, w) in enumerate(res.end_rates) if max(v, w) > ps.rest_speed]
+        late = [f"run{r + 1} ({res.end_rates[r, 0]:.2g} m/s, {res.end_rates[r, 1]:.2g} rad/s)"
+                for r in not_at_rest(res.end_rates, ps.rest_tolerance)]
         if late:
-            print(f"warning: --rest {grid.rest:g}: not at rest (within {ps.rest_speed:g} m/s "
+            print(f"warning: --rest {grid.rest:g}: not at rest (within {ps.rest_tolerance:g} m/s "
                   f"and rad/s) at the end of {', '.join(late)}; a longer --rest or more "
                   "--iterations may bring them there", file=sys.stderr, flush=True)
     runs, standard = _plan_scenarios(res, grid, tank, ps, vehicle)

@@ -47,7 +47,7 @@ from identification.statistics import correlation, covariance
 __all__ = ["Tank", "InputGrid", "ExperimentModel", "PlanSettings", "PlanResult", "parse_tank",
            "optimize_inputs", "criterion_value", "relative_std_errors", "path_margins",
            "coefficient_draws", "DesignObjective", "modal_frequencies", "verdict_excess",
-           "violation", "constraint_penalty", "end_rest_penalty"]
+           "violation", "constraint_penalty", "end_rest_penalty", "not_at_rest"]
 
 CRITERIA = ("D", "A", "worst")
 NUISANCE = ("x", "y", "z", "phi", "theta", "psi",
@@ -383,7 +383,7 @@ class PlanSettings:
             margin: every relative standard error below ``rse_aim`` and every correlation
             within ``corr_aim``. Log det alone trades a pair's correlation for the volume of
             information.
-        rest_speed: with a final rest (``InputGrid.rest``), the largest |velocity| [m/s] and
+        rest_tolerance: with a final rest (``InputGrid.rest``), the largest |velocity| [m/s] and
             |Euler rate| [rad/s] allowed at the run's end (at the planning values); each trial
             design's last free knots are corrected towards it (``DesignObjective.settle``)
             and a penalty acts from 80% of it.
@@ -413,7 +413,7 @@ class PlanSettings:
     corr_aim: float = 0.9
     slack: float = 0.05
     slack_deg: float = 0.5
-    rest_speed: float = 0.05
+    rest_tolerance: float = 0.05
     rest_weight: float = 2.0
     seed: int = 0
 
@@ -434,9 +434,9 @@ class PlanSettings:
             raise UserError(f"verdict settings: need verdict_weight >= 0, rse_aim > 0 and "
                             f"0 < corr_aim < 1, got {self.verdict_weight!r}, "
                             f"{self.rse_aim!r}, {self.corr_aim!r}")
-        if not self.rest_speed > 0:
+        if not self.rest_tolerance > 0:
             raise UserError(f"--rest-tolerance must be > 0 (m/s and rad/s), got "
-                            f"{self.rest_speed!r}")
+                            f"{self.rest_tolerance!r}")
         if not (0 <= self.slack and 0 <= self.slack_deg < self.attitude_limit_deg):
             raise UserError(f"penalty slack must be >= 0 (and below the attitude limit), got "
                             f"{self.slack!r} m and {self.slack_deg!r} deg")
@@ -482,8 +482,8 @@ class PlanResult:
     margins_draws: np.ndarray
     attitude: np.ndarray
     seconds: float
-    end_rates: np.ndarray = None
-    end_rates_draws: np.ndarray = None
+    end_rates: np.ndarray
+    end_rates_draws: np.ndarray
 
 
 def coefficient_draws(space: ParameterSpace, n: int, spread: float, seed: int,
@@ -569,7 +569,7 @@ class DesignObjective:
         def own_penalty(xs0):
             p, vmax = penalty(xs0)
             if grid.rest > 0:  # the run must end at rest (at the planning values)
-                pr, vr = end_rest_penalty(xs0, ps.rest_speed, ps.rest_weight)
+                pr, vr = end_rest_penalty(xs0, ps.rest_tolerance, ps.rest_weight)
                 p, vmax = p + pr, jnp.maximum(vmax, vr)
             return p, vmax
 
@@ -608,25 +608,26 @@ class DesignObjective:
         self.states = jax.jit(lambda a: jax.vmap(lambda th: em.paths(veh, th, grid.volts(a)))(
             jnp.concatenate([em.theta0[None], draws])))
 
-        self._end = self._end_program() if grid.rest > 0 else None
+        self._rows, self._end = self._end_program() if grid.rest > 0 else (None, None)
 
     def _end_program(self):
-        """With a final rest: the end state's velocities and Euler rates, and their Jacobian
-        in the last few free knots (forward mode), for the braking correction (``settle``)."""
+        """With a final rest: (the rows of a that brake: the last free knots, up to three;
+        the program giving the end state's velocities and Euler rates and their Jacobian in
+        those rows, by forward mode), for the braking correction (``settle``)."""
         em, grid = self.em, self.em.grid
-        rows = np.flatnonzero(grid.free_knots[1:])
-        self._rows = jnp.asarray(rows[-min(3, len(rows)):])
+        free = np.flatnonzero(grid.free_knots[1:])
+        rows = jnp.asarray(free[-min(3, len(free)):])
 
         def end_state(b, a):
-            v = grid.volts(a.at[self._rows].set(b))
+            v = grid.volts(a.at[rows].set(b))
             r = em.paths(em.vehicle, em.theta0, v)[-1, :6]
             return r, r
 
         def end_and_jacobian(a):
-            J, r = jax.jacfwd(end_state, has_aux=True)(a[self._rows], a)
+            J, r = jax.jacfwd(end_state, has_aux=True)(a[rows], a)
             return r, J.reshape(r.shape[0], -1)
 
-        return jax.jit(end_and_jacobian)
+        return rows, jax.jit(end_and_jacobian)
 
     def settle(self, a, iterations: int = 8):
         """The knots a with their last free ones (up to three per thruster) corrected so that
@@ -640,7 +641,7 @@ class DesignObjective:
         rocked: roll damping 42%)."""
         if self._end is None:
             return a
-        tol = 0.5 * self.ps.rest_speed
+        tol = 0.5 * self.ps.rest_tolerance
         r, J = (np.asarray(x) for x in self._end(a))
         cost, lam = float(r @ r), 1e-3
         for _ in range(iterations):
@@ -837,6 +838,12 @@ def _end_rates(xs) -> np.ndarray:
     """(..., R, 2): each run's largest |velocity| and |Euler rate| at its end."""
     end = np.abs(np.asarray(xs)[..., -1, :6])
     return np.stack([end[..., :3].max(axis=-1), end[..., 3:].max(axis=-1)], axis=-1)
+
+
+def not_at_rest(end_rates, tol: float) -> list[int]:
+    """The runs (indices) whose end speed or Euler rate, (R, 2) as ``PlanResult.end_rates``,
+    is above ``tol``."""
+    return [r for r, (v, w) in enumerate(np.asarray(end_rates)) if max(v, w) > tol]
 
 
 def _screen_starts(obj, ps, shape, prior, mu, rng, progress):

@@ -127,7 +127,7 @@ def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, se
                  **({"depth_range_m": list(tank.depth_range)}
                     if tank.depth_range is not None else {})},
         "runs": settings.runs, "run_duration_s": grid.duration, "knot_dt_s": grid.knot_dt,
-        "vmax_V": grid.vmax, "rest_s": grid.rest, "rest_tolerance": settings.rest_speed,
+        "vmax_V": grid.vmax, "rest_s": grid.rest, "rest_tolerance": settings.rest_tolerance,
         "criterion": settings.criterion,
         "seed": settings.seed,
         "robust_draws": settings.robust, "spread": settings.spread,
@@ -146,7 +146,7 @@ def plan_report(result, plan_pred, std_pred, *, vehicle, free, sensors, tank, se
                 "end_rate_rad_s": [_num(e[1]) for e in result.end_rates],
                 "end_speed_over_draws_m_s": [_num(e[0]) for e in result.end_rates_draws],
                 "end_rate_over_draws_rad_s": [_num(e[1]) for e in result.end_rates_draws]}
-               if grid.rest > 0 and result.end_rates is not None else {}),
+               if grid.rest > 0 else {}),
             "optimizer_relative_std_errors": {
                 n: _num(r) for n, r in zip(result.names, result.rse, strict=True)},
         },
@@ -194,9 +194,11 @@ def rest_lines(rep: dict, plan: dict) -> list[str]:
     runs not at rest within the tolerance named; none without."""
     if not rep.get("rest_s") or "end_speed_m_s" not in plan:
         return []
+    from auvjax.design.experiment import not_at_rest
+
     tol = rep["rest_tolerance"]
-    late = [f for f, v, w in zip(plan["files"], plan["end_speed_m_s"], plan["end_rate_rad_s"],
-                                 strict=True) if v > tol or w > tol]
+    late = [plan["files"][r] for r in not_at_rest(
+        list(zip(plan["end_speed_m_s"], plan["end_rate_rad_s"], strict=True)), tol)]
     out = ["", f"The end of every run (the last {rep['rest_s']:g} s at 0 V; at rest: "
             f"|velocity| and |Euler rates| within {tol:g} m/s and rad/s): largest |velocity| "
             + ", ".join(f"{v:.2g}" for v in plan["end_speed_m_s"])
