@@ -309,7 +309,7 @@ def test_rest_knots_are_zero_and_checked():
     Wf, _ = g.interpolation(0.01)
     assert np.all((Wf @ v)[600:] == 0.0)  # 0 V from t = 6 s on
     assert ex.InputGrid(10.0, 2.0, 12.0, 3).free_knots.sum() == 5
-    for rest in (3.0, 10.0, -2.0):
+    for rest in (3.0, 10.0, -2.0, 8.0):  # 8: the knots at 2 s and on all at rest
         with pytest.raises(UserError, match="--rest"):
             ex.InputGrid(10.0, 2.0, 12.0, 3, rest=rest).check()
 

@@ -185,8 +185,9 @@ class InputGrid:
         if not (math.isfinite(self.vmax) and self.vmax > 0):
             raise UserError(f"--vmax must be a positive voltage, got {self.vmax!r}")
         k = self.rest / self.knot_dt
+        # a free knot needs duration - rest > knot_dt (a knot strictly inside)
         if not (math.isfinite(self.rest) and 0 <= self.rest < self.duration - self.knot_dt
-                + 1e-9 and abs(k - round(k)) < 1e-9 * max(k, 1)):
+                - 1e-9 * self.duration and abs(k - round(k)) < 1e-9 * max(k, 1)):
             raise UserError(f"--rest {self.rest:g} s: must be a whole number of --knot-dt "
                             f"({self.knot_dt:g} s) intervals, >= 0 and leaving at least one "
                             f"free knot in the {self.duration:g} s run")
