@@ -147,6 +147,30 @@ def test_modal_design_rocks_at_a_natural_frequency():
         assert abs(c[0, 2]) <= 0.125 * grid.vmax + 0.05  # the vertical thruster's steady part
 
 
+def test_modal_design_with_a_rest_builds_the_rocking_up_then_takes_it_out():
+    """With a final rest the same draws as without one (frequency, steady parts, amplitudes,
+    phases) until 50% of the free time; from 90% of it the input is the plain one negated
+    (sine phase flipped at 50-75%, steady part reversed at 80-90%); the rest's knots are 0."""
+    veh = load_vehicle("auviking")
+    freqs = ex.modal_frequencies(veh)
+    dirs = np.stack([np.asarray(t.direction) for t in veh.thrusters])
+    plain = ex.InputGrid(30.0, 0.25, 12.0, 3)
+    rest = ex.InputGrid(30.0, 0.25, 12.0, 3, rest=5.0)
+    t = plain.times[1:]
+    free = rest.duration - rest.rest
+    for seed in range(4):
+        a_plain = np.asarray(ex._modal_design(np.random.default_rng(seed), plain, freqs, dirs))
+        a_rest = np.asarray(ex._modal_design(np.random.default_rng(seed), rest, freqs, dirs))
+        before, after = t < 0.5 * free, t >= 0.9 * free
+        np.testing.assert_allclose(a_rest[before], a_plain[before], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a_rest[after], -a_plain[after], rtol=0, atol=1e-12)
+        middle = ~before & ~after
+        assert np.any(np.abs(a_rest[middle] - a_plain[middle]) > 1e-3)  # it does change there
+        v = np.asarray(rest.volts(jnp.asarray(a_rest)))
+        assert np.all(v[rest.times >= free - 1e-9] == 0.0)
+        assert np.any(np.abs(v[1:][t < free]) > 1.0)
+
+
 SMALL_TANK = dict(text="2x1.2x1.2", margin=0.3)
 SETTINGS = dict(runs=2, iterations=12, starts=3, constraint_draws=1, seed=2)
 
