@@ -28,7 +28,36 @@ __all__ = [
     "output_mode",
     "header_entry",
     "read_header",
+    "toml_string",
+    "one_line",
 ]
+
+_TOML_ESCAPES = {"\\": "\\\\", '"': '\\"', "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f",
+                 "\r": "\\r"}
+
+
+def toml_string(text: str) -> str:
+    """``text`` as a TOML basic string: quotes and backslashes escaped, and every control
+    character (which TOML does not allow raw in a string) written as its escape."""
+    out = []
+    for ch in str(text):
+        if ch in _TOML_ESCAPES:
+            out.append(_TOML_ESCAPES[ch])
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def one_line(text: str) -> str:
+    """``text`` safe on one line of a comment (TOML ``#``, a CSV's ``# key: value``): line
+    breaks and other control characters (tab kept) written as escapes (``\\n``, ``\\x01``),
+    so that a name or command echoed there cannot break the file."""
+    return "".join(ch if ch == "\t" or not (ord(ch) < 0x20 or 0x7F <= ord(ch) < 0xA0
+                                            or ch in "\u2028\u2029")
+                   else repr(ch)[1:-1] for ch in str(text))
+
 
 # A metadata line of a log or sweep CSV (formats.md): "# key: value".
 _HEADER_LINE = re.compile(r"#\s*([A-Za-z_][\w.\-]*)\s*:\s*(.*)")

@@ -36,7 +36,7 @@ import numpy as np
 
 from auvjax.errors import UserError
 from auvjax.inputs import VoltageProfile
-from auvjax.io import atomic_write_text, header_entry
+from auvjax.io import atomic_write_text, header_entry, one_line
 from auvjax.stand import BenchInputs
 from auvjax.vehicle import Vehicle
 
@@ -55,6 +55,7 @@ __all__ = [
     "channel_unit",
     "measured_channels",
     "noise_differences",
+    "log_warnings",
 ]
 
 MODES = ("free", "bench")
@@ -133,7 +134,7 @@ def format_log(
         raise ValueError(f"log columns differ in shape: {sorted(lengths)}")
     buf = io.StringIO()
     for k, v in (metadata or {}).items():
-        buf.write(f"# {k}: {v}\n")
+        buf.write(f"# {k}: {one_line(v)}\n")
     buf.write(",".join(names) + "\n")
     table = np.stack(arrays, axis=1)
     for row in table:
@@ -300,7 +301,7 @@ class _Columns:
 
 def _read_text(path: Path) -> str:
     try:
-        return path.read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise LogError(path, None, None, f"cannot read log: {exc.strerror}") from None
     except UnicodeDecodeError as exc:
@@ -489,6 +490,24 @@ def _measured_samples(path: Path, data: dict, cols: _Columns, mode: str, header_
             f"no measured channel with samples: a {mode}-mode log needs at least one of {expected}",
         )
     return channels
+
+
+def log_warnings(log: Log, vehicle_name: str | None = None) -> list[str]:
+    """What a command should tell the user about a log it reads: its notes, one line per kind
+    (``x, y, z: the vehicle is held in bench mode; column ignored``), and a ``# vehicle:`` line
+    that names another vehicle than the one it is read for."""
+    groups: dict[str, list[str]] = {}
+    for note in log.notes:
+        name, _, text = note.partition(": ")
+        if text and " " not in name:
+            groups.setdefault(text, []).append(name)
+        else:
+            groups.setdefault(note, [])
+    out = [f"{', '.join(names)}: {text}" if names else text for text, names in groups.items()]
+    logged = str(log.metadata.get("vehicle", "")).strip()
+    if vehicle_name and logged and logged.lower() != vehicle_name.strip().lower():
+        out.append(f"logged with vehicle {logged!r}, read for {vehicle_name!r}")
+    return out
 
 
 def read_log(path: str | os.PathLike, vehicle: Vehicle | int) -> Log:

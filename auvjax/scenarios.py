@@ -43,6 +43,7 @@ import numpy as np
 from auvjax import state as st
 from auvjax.errors import UserError
 from auvjax.inputs import VoltageProfile
+from auvjax.io import toml_string
 from auvjax.vehicle import Vehicle
 
 __all__ = ["Scenario", "ScenarioError", "BUILTIN", "load_scenario", "get_scenario",
@@ -297,7 +298,7 @@ def load_scenario(path: str | os.PathLike, vehicle: Vehicle) -> Scenario:
     path = Path(path)
     where = str(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except OSError as exc:
         raise ScenarioError(f"{where}: cannot read scenario file: {exc.strerror}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -389,5 +390,4 @@ def format_scenario(sc: Scenario, with_dt: bool = False) -> str:
 
 
 def _toml_string(text: str) -> str:
-    out = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ")
-    return f'"{out}"'
+    return toml_string(text)

@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax.errors import UserError
+from auvjax.io import one_line, toml_string
 
 __all__ = [
     "Body",
@@ -282,8 +283,13 @@ def _check_array(where: str, key: str, value, shape, rule) -> np.ndarray:
             raise VehicleError(f"{where}{key}: must be symmetric, got {value!r}")
         if not np.all(np.diag(arr) > 0):
             raise VehicleError(f"{where}{key}: diagonal moments must be > 0, got {value!r}")
-        if not np.all(np.linalg.eigvalsh(arr) > 0):
+        lam = np.linalg.eigvalsh(arr)
+        if not np.all(lam > 0):
             raise VehicleError(f"{where}{key}: must be positive definite, got {value!r}")
+        if lam[2] > (lam[0] + lam[1]) * (1 + 1e-6):
+            raise VehicleError(f"{where}{key}: no rigid body has these principal moments "
+                               f"({lam[0]:.6g}, {lam[1]:.6g}, {lam[2]:.6g} kg m^2): the largest "
+                               "must not exceed the sum of the other two")
     if rule == "fraction" and not np.all((arr >= 0) & (arr < 1)):
         raise VehicleError(f"{where}{key}: must be in [0, 1), got {value!r}")
     if rule == "direction":
@@ -347,6 +353,9 @@ def parse_vehicle(data: Mapping[str, Any], source: str = "<vehicle>") -> Vehicle
     return Vehicle(name=name, thrusters=thrusters, **top, **groups)
 
 
+THRUSTER_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_\-]*")  # what a thruster file may call one
+
+
 def parse_thrusters(raw: Any, source: str = "<vehicle>") -> tuple[Thruster, ...]:
     """Validate the ``[[thrusters]]`` array of a parsed document (vehicle-file rules).
 
@@ -378,12 +387,17 @@ def parse_thrusters(raw: Any, source: str = "<vehicle>") -> tuple[Thruster, ...]
                 else:
                     value = np.asarray(default)
                 extra[key] = jnp.asarray(value)
-        thrusters.append(dataclasses.replace(th, **extra) if extra else th)
+        th = dataclasses.replace(th, **extra) if extra else th
+        if th.esc_deadband is not None and not float(th.esc_deadband) < float(th.esc_span):
+            raise VehicleError(f"{where}esc_deadband: {float(th.esc_deadband):g} us is not below "
+                               f"esc_span ({float(th.esc_span):g} us): no pulse would give "
+                               "any output")
+        thrusters.append(th)
     names = [t.name for t in thrusters]
     for k, n in enumerate(names):
         if names.index(n) != k:
             raise VehicleError(f"{pre}[[thrusters]] #{k + 1}.name: duplicate thruster name {n!r}")
-        if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_\-]*", n):
+        if not THRUSTER_NAME.fullmatch(n):
             raise VehicleError(
                 f"{pre}[[thrusters]] #{k + 1}.name: {n!r} must be letters, digits, '_' or '-'"
             )
@@ -418,7 +432,7 @@ def load_vehicle(path: str | os.PathLike) -> Vehicle:
         hint = f" (builtin names: {', '.join(builtins)})" if not path.suffix else ""
         raise VehicleError(f"{path}: cannot read vehicle file: {exc.strerror}{hint}") from None
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        data = tomllib.loads(raw.decode("utf-8-sig"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise VehicleError(f"{path}: TOML syntax error: {exc}") from None
     return parse_vehicle(data, str(path))
@@ -440,7 +454,7 @@ def load_thrusters(path: str | os.PathLike) -> tuple[Thruster, ...]:
     except OSError as exc:
         raise VehicleError(f"{path}: cannot read thrusters file: {exc.strerror}") from None
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        data = tomllib.loads(raw.decode("utf-8-sig"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise VehicleError(f"{path}: TOML syntax error: {exc}") from None
     unknown = [k for k in data if k not in ("thrusters", "description")]
@@ -485,9 +499,9 @@ def dump_vehicle(
     def line(key, value, path):
         text = f"{key} = {value}"
         note = comments.get(path)
-        return f"{text}   # {note}" if note else text
+        return f"{text}   # {one_line(note)}" if note else text
 
-    out = [f"# {h}" if h else "#" for h in header.splitlines()] if header else []
+    out = [f"# {one_line(h)}" if h else "#" for h in header.splitlines()] if header else []
     out.append(line("name", _toml_str(vehicle.name), "name"))
     out.append(line("rho", _fmt(vehicle.rho), "rho"))
     out.append(line("g", _fmt(vehicle.g), "g"))
@@ -508,12 +522,12 @@ def dump_thrusters(thrusters, comments: Mapping[str, str] | None = None,
     ``comments``: ``{"thrusters.<name>.<key>": text}`` end-of-line comments.
     """
     comments = dict(comments or {})
-    out = [f"# {h}" if h else "#" for h in header.splitlines()] if header else []
+    out = [f"# {one_line(h)}" if h else "#" for h in header.splitlines()] if header else []
 
     def line(key, value, path):
         text = f"{key} = {value}"
         note = comments.get(path)
-        return f"{text}   # {note}" if note else text
+        return f"{text}   # {one_line(note)}" if note else text
 
     for t in thrusters:
         out += ["", "[[thrusters]]", line("name", _toml_str(t.name), f"thrusters.{t.name}.name")]
@@ -526,7 +540,7 @@ def dump_thrusters(thrusters, comments: Mapping[str, str] | None = None,
 
 
 def _toml_str(s: str) -> str:
-    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return toml_string(s)
 
 
 def save_vehicle(vehicle: Vehicle, path: str | os.PathLike, **kwargs) -> None:

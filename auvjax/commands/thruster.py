@@ -85,9 +85,12 @@ def run_fit(args: argparse.Namespace) -> int:
 
     from auvjax.errors import UserError
     from auvjax.io import atomic_write_text
-    from auvjax.vehicle import dump_thrusters
+    from auvjax.vehicle import THRUSTER_NAME, dump_thrusters
     from identification import steady as sd
 
+    if not THRUSTER_NAME.fullmatch(args.name):
+        raise UserError(f"--name {args.name!r}: a thruster's name is letters, digits, '_' or '-' "
+                        "(starting with a letter or '_')")
     common.check_outputs([("--out", args.out), ("--report", args.report),
                           ("--plot", args.plot, "plot")],
                          [("bench sheet", f) for f in args.files])

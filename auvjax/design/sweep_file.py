@@ -40,7 +40,7 @@ from auvjax.integrate import (
     PreparedRun,
     status_message,
 )
-from auvjax.io import atomic_write_text, read_header
+from auvjax.io import atomic_write_text, one_line, read_header
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle, dump_vehicle
 
@@ -223,7 +223,7 @@ class SweepPlan:
     def head_text(self) -> str:
         buf = io.StringIO()
         for key, value in self.meta.items():
-            buf.write(f"# {key}: {value}\n")
+            buf.write(f"# {key}: {one_line(value)}\n")
         csv.writer(buf, lineterminator="\n").writerow(self.header)
         return buf.getvalue()
 
@@ -272,7 +272,7 @@ def read_rows(plan: SweepPlan, path: Path) -> dict[int, np.ndarray]:
         {variant: record [code, fail_time, metrics...]}.
     """
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise SweepError(f"{path}: cannot read sweep file for --resume: {exc.strerror}") from None
     lines = text.split("\n")[:-1]  # the last piece is "" or an append cut short
@@ -420,7 +420,7 @@ def read_sweep(path: str | os.PathLike) -> tuple[dict[str, str], list[str], list
     """A sweep CSV as (metadata, header, rows of cells), for plotting or inspection."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise SweepError(f"{path}: cannot read sweep file: {exc.strerror}") from None
     lines = text.splitlines()
