@@ -62,8 +62,12 @@ __all__ = [
 
 THETA_LIMIT_DEG = 89.0  # |theta| at which T (eq. 6) is declared singular and the run stops
 OK, NON_FINITE, SINGULAR = 0, 1, 2
+# |state element| beyond which a run has diverged (an unstable step): no state of this model
+# comes near it (Omega ~ 1e3 rad/s, positions ~ 1e3 m), and a finite but absurd state would
+# otherwise pass, its derived outputs (thrust, current: squares) overflowing to inf and NaN
+DIVERGED = 1e12
 _REASONS = {
-    NON_FINITE: "state became non-finite",
+    NON_FINITE: "state became non-finite (or diverged past 1e12)",
     SINGULAR: "pitch reached the Euler-angle singularity (|theta| >= {limit:g} deg)",
 }
 
@@ -514,7 +518,7 @@ def _guarded_step(rk4, f, args, dt, theta_index: int | None, limit: float):
     def one(carry, u):
         x, code, fail_step, i = carry
         x_new = rk4(f, x, dt, *u, *args)
-        new_code = jnp.where(jnp.all(jnp.isfinite(x_new), axis=0), OK, NON_FINITE)
+        new_code = jnp.where(jnp.all(jnp.abs(x_new) < DIVERGED, axis=0), OK, NON_FINITE)
         if theta_index is not None:
             singular = jnp.abs(x_new[theta_index]) >= limit
             new_code = jnp.where((new_code == OK) & singular, SINGULAR, new_code)

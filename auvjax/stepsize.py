@@ -238,6 +238,11 @@ def choose_step(vehicle, profiles, duration: float, x0s, interval: float, *,
             return StepChoice(h, method, e_pos, e_ang, tuple(tol), stable, tuple(tried),
                               prev[0])
         prev = nxt
+    if not all(math.isfinite(e) for _, e, _ in tried[-2:]):
+        raise StepError(
+            f"the run does not stay finite at any step down to {steps[-1]:g} s: it diverges "
+            "whatever the step (look at its initial state, inputs and vehicle), so no "
+            "--tol or --dt helps")
     raise StepError(
         f"no step down to {steps[-1]:g} s meets the accuracy target ({tol[0]:g} m, "
         f"{tol[1]:g} rad): the last estimate at {tried[-1][0]:g} s was {tried[-1][1]:.3g} m, "

@@ -257,11 +257,12 @@ def test_one_status_decoding():
     from auvjax.integrate import NON_FINITE, OK, SINGULAR, Status, raise_for_status, status_message
 
     assert status_message(OK) == ""
-    assert status_message(NON_FINITE) == "state became non-finite"
+    assert status_message(NON_FINITE) == "state became non-finite (or diverged past 1e12)"
     assert status_message(SINGULAR, 60.0) == (
         "pitch reached the Euler-angle singularity (|theta| >= 60 deg)")
     raise_for_status(Status(jnp.asarray(OK), jnp.asarray(-1)), 0.01)
-    with pytest.raises(SimulationError, match=r"^bench run stopped: state became non-finite at "
+    with pytest.raises(SimulationError, match=r"^bench run stopped: state became non-finite "
+                       r"\(or diverged past 1e12\) at "
                        r"t = 0\.07 s$") as err:
         raise_for_status(Status(jnp.asarray(NON_FINITE), jnp.asarray(7)), 0.01, what="bench run")
     assert err.value.time == pytest.approx(0.07) and err.value.code == NON_FINITE

@@ -189,7 +189,8 @@ def test_non_finite_variant_is_failed_with_its_time(auviking, tmp_path):
     var = sw.table(auviking, {"thrusters.port.K2": [1107.5, 1e308]})
     out = tmp_path / "nf.csv"
     res = sw.sweep(auviking, FAST, var, out=out, block=BLOCK)
-    assert list(res.code) == [0, 1] and res.reason(1) == "state became non-finite"
+    assert list(res.code) == [0, 1]
+    assert res.reason(1) == "state became non-finite (or diverged past 1e12)"
     veh = set_values(auviking, var.assignments(1))
     with pytest.raises(SimulationError, match="non-finite") as err:
         simulate(veh, FAST.profile(veh), DURATION, FAST.dt, FAST.output_dt)

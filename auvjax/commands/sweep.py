@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from auvjax.commands import common
+from auvjax.errors import UserError
 
 HELP = "run many vehicle variants of a manoeuvre as one batched run, one row of metrics each"
 
@@ -220,7 +221,16 @@ def run(args: argparse.Namespace) -> int:
         compiled=ahead,
     )
     show_results(args, res, vehicle, scenario, len(variants), t_start)
+    if len(res.variants) and not res.ok.any():
+        raise NothingSucceeded(f"every one of the {len(res.variants)} variants failed (variant "
+                               f"0: {res.reason(0)}); {args.out} records each one's reason")
     return 0
+
+
+class NothingSucceeded(UserError):
+    """A sweep whose every variant failed (its file is written, with the reasons)."""
+
+    exit_code = 1
 
 
 def show_results(args, res, vehicle, scenario, n_variants: int, t_start: float) -> None:
