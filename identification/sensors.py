@@ -69,7 +69,7 @@ def load_sensors(name_or_path: str | os.PathLike, n_thrusters: int | None = None
     path = shipped.get(str(name_or_path), Path(name_or_path))
     where = str(name_or_path) if str(name_or_path) in shipped else str(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except FileNotFoundError:
         raise SensorError(f"{where}: no such sensor suite (a file, or one of "
                           f"{', '.join(shipped)})") from None

@@ -109,7 +109,7 @@ def read_bluerobotics(path: str | os.PathLike, neutral: float = 1500.0) -> Bench
     """
     path = str(path)
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:
             rows = list(csv.reader(f))
     except OSError as exc:
         raise BenchFormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
@@ -155,6 +155,11 @@ def read_bluerobotics(path: str | os.PathLike, neutral: float = 1500.0) -> Bench
         j = int(np.argmax(arr["rpm"] < 0))
         raise BenchFormatError(f"{path}:{j + 2}: column 'rpm': negative ({arr['rpm'][j]:g}); "
                                "the format's rpm is unsigned")
+    for c, what in (("rpm", "the propeller turns"), ("force_kgf", "there is thrust"),
+                    ("current_A", "the motor draws current")):
+        if not np.any(arr[c] != 0):
+            raise BenchFormatError(f"{path}: column {c!r}: 0 on every row: no point where "
+                                   f"{what}, nothing to fit")
     sign = np.sign(arr["pwm_us"] - neutral)
     return BenchPoints(
         name=os.path.splitext(os.path.basename(path))[0],

@@ -600,3 +600,169 @@ def test_summary_prints_no_negative_zero():
         s[f"{k}1"] = -1e-6
     text = format_summary(s, ["port"])
     assert "-0.0" not in text and "0.00 W electrical" in text and "+0.000" in text
+
+
+# ---- the second bad-input probe (stop 17): each a case it found ---------------------------
+
+PLAN = ["plan", "auviking", "--free", "drag.cd", "--sensors", "typical", "--tank", "20x8x4",
+        "--runs", "1", "--duration", "5", "--iterations", "0", "--starts", "2"]
+
+
+@pytest.fixture
+def no_plan(monkeypatch):
+    from auvjax.design import experiment
+
+    def fail(*a, **k):
+        raise AssertionError("compute started")
+
+    monkeypatch.setattr(experiment, "optimize_inputs", fail)
+
+
+@pytest.mark.parametrize("value, words", [
+    ("0", "--knot-dt must be a positive number"),
+    ("nan", "--knot-dt must be a positive number"),
+    ("1e-300", "must be at least the planner's step"),  # it once built 5e300 knots
+    ("0.001", "must be at least the planner's step"),
+])
+def test_plan_knot_dt_is_checked_before_anything_is_built(value, words, tmp_path, capsys,
+                                                          no_plan):
+    assert main([*PLAN, "--knot-dt", value, "--out", str(tmp_path / "p")]) == 2
+    one_line_error(capsys, "--knot-dt", words)
+    assert not (tmp_path / "p").exists()
+
+
+@pytest.mark.parametrize("value", ["0.3", "0", "nan"])
+def test_plan_attitude_limit_error_names_the_option(value, tmp_path, capsys, no_plan):
+    assert main([*PLAN, "--attitude-limit", value, "--out", str(tmp_path / "p")]) == 2
+    one_line_error(capsys, "--attitude-limit")
+
+
+@pytest.mark.parametrize("argv", [
+    ["make-logs", "--out-dir", "LOGS", "--seed=-1"],
+    [*PLAN, "--seed=-1", "--out", "LOGS"],
+    ["fit", "auviking", "LOGS/x.csv", "--free", "drag.cd", "--seed=-1"],
+])
+def test_negative_seed_is_refused_by_the_parser(argv, tmp_path, capsys, no_compute, no_plan):
+    argv = [a.replace("LOGS", str(tmp_path / "logs")) for a in argv]
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--seed" in err and "must be >= 0" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("name", ["a\nb", "a\x01b", 'q"\\z', "tab\tx"])
+def test_a_name_with_control_characters_is_written_as_valid_toml(name, tmp_path, capsys):
+    out = tmp_path / "v.toml"
+    assert main(["estimate", "--box", "0.5", "0.4", "0.1", "--mass", "32", "--name", name,
+                 "--out", str(out)]) == 0
+    assert load_vehicle(out).name == name  # the comment echoing the command line too
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_thruster_fit_refuses_a_name_its_own_files_cannot_hold(tmp_path, capsys):
+    sheet = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "t200"
+    out = tmp_path / "t.toml"
+    assert main(["thruster", "fit", "--format", "bluerobotics", str(sheet / "t200_12V.csv"),
+                 "--no-compare", "--name", "t\nx", "--out", str(out)]) == 2
+    one_line_error(capsys, "--name", "letters, digits")
+    assert not out.exists()
+
+
+def test_a_bench_sheet_without_signal_is_refused(tmp_path):
+    from identification.steady import BenchFormatError, read_bluerobotics
+
+    rows = ["pwm_us,rpm,current_A,voltage_V,power_W,force_kgf,efficiency_g_per_W"]
+    rows += [f"{1100 + 40 * i},0,0,12,0,0,0" for i in range(8)]
+    path = tmp_path / "zero.csv"
+    path.write_text("\n".join(rows) + "\n")
+    with pytest.raises(BenchFormatError, match=r"zero.csv: column 'rpm': 0 on every row"):
+        read_bluerobotics(path)
+
+
+def test_a_byte_order_mark_is_read_past(tmp_path, auviking):
+    from auvjax.logfile import read_log
+
+    src = Path(__file__).resolve().parents[1] / "auvjax" / "data" / "auviking.toml"
+    veh = tmp_path / "bom.toml"
+    veh.write_bytes(b"\xef\xbb\xbf" + src.read_bytes())
+    assert load_vehicle(veh).name == auviking.name
+    log = tmp_path / "bom.csv"
+    rows = ["t,V1,V2,V3,z"] + [f"{0.1 * i:.1f},0,0,0,{0.01 * i}" for i in range(12)]
+    log.write_bytes(b"\xef\xbb\xbf" + ("\n".join(rows) + "\n").encode())
+    assert read_log(log, auviking).channels["z"].size == 12
+
+
+def test_log_warnings_group_the_notes_and_name_another_vehicle(tmp_path, auviking):
+    from auvjax.logfile import log_warnings, read_log
+
+    rows = ["# mode: bench", "# vehicle: Nautilus", "t,V1,Omega1,x,y,z"]
+    rows += [f"{0.1 * i:.1f},1,{i},0,0,0" for i in range(12)]
+    path = tmp_path / "held.csv"
+    path.write_text("\n".join(rows) + "\n")
+    warnings = log_warnings(read_log(path, auviking), auviking.name)
+    assert "x, y, z: the vehicle is held in bench mode; column ignored" in warnings
+    assert "logged with vehicle 'Nautilus', read for 'AUViking'" in warnings
+
+
+def test_fit_refuses_a_log_given_twice_and_a_truth_without_the_free_path(tmp_path, capsys,
+                                                                           no_compute):
+    rows = ["t,V1,V2,V3,z"] + [f"{0.1 * i:.1f},0,0,0,{0.01 * i}" for i in range(40)]
+    log = tmp_path / "a.csv"
+    log.write_text("\n".join(rows) + "\n")
+    (tmp_path / "b").mkdir()
+    other = tmp_path / "b" / "a.csv"
+    other.write_text(log.read_text())
+    for second, words in ((log, "the same log given twice"),
+                          (other, "another log has the same name")):
+        assert main(["fit", "auviking", str(log), str(second), "--free", "drag.cd"]) == 2
+        one_line_error(capsys, words)
+    src = (Path(__file__).resolve().parents[1] / "auvjax" / "data" / "auviking.toml").read_text()
+    one = tmp_path / "one.toml"
+    one.write_text(src[: src.index("[[thrusters]]", src.index("[[thrusters]]") + 1)])
+    assert main(["fit", "auviking", str(log), "--free", "thrusters.vertical.gamma",
+                 "--truth", str(one), "--out", str(tmp_path / "f.toml")]) == 2
+    one_line_error(capsys, f"--truth {one}", "thrusters.vertical.gamma")
+    assert not (tmp_path / "f.toml").exists()
+
+
+def test_vehicle_rules_added_by_the_probe(auviking, tmp_path):
+    with pytest.raises(VehicleError, match="no rigid body has these principal moments"):
+        check_vehicle(set_values(auviking, {"body.inertia[2][2]": 1.47699 * 100}))
+    src = (Path(__file__).resolve().parents[1] / "auvjax" / "data" / "auviking.toml").read_text()
+    i = src.index("[[thrusters]]")
+    j = src.index("\n", i)
+    esc = tmp_path / "esc.toml"
+    esc.write_text(src[: j + 1] + "esc_span = 400.0\nesc_deadband = 500.0\n" + src[j + 1:])
+    with pytest.raises(VehicleError, match="esc_deadband: 500 us is not below esc_span"):
+        load_vehicle(esc)
+
+
+def test_a_diverging_step_counts_as_failed(auviking):
+    """An explicit step far past RK4's limit: finite but absurd states (1e83 m) once passed the
+    non-finite check, and their squares made NaN thrust; past 1e12 is divergence."""
+    from auvjax.integrate import SimulationError, simulate
+
+    sc = BUILTIN_SCENARIOS["dive"]
+    with pytest.raises(SimulationError, match=r"non-finite \(or diverged past 1e12\)"):
+        simulate(auviking, sc.profile(auviking), 3.0, 1.5)
+
+
+@pytest.mark.slow
+def test_a_sweep_whose_every_variant_fails_exits_1_with_its_file(tmp_path, capsys):
+    out = tmp_path / "s.csv"
+    assert main(["sweep", "--scenario", "dive", "--vary", "body.added_mass[2]=0:121:2",
+                 "--vary", "body.mass=0.5:32:2", "--duration", "3", "--dt", "0.05",
+                 "--output-dt", "0.05", "--out", str(out), "--quiet"]) == 1
+    one_line_error(capsys, "every one of the 4 variants failed", str(out))
+    assert out.read_text().count(",failed,") == 4
+
+
+@pytest.mark.slow
+def test_a_run_that_diverges_at_every_step_does_not_blame_tol(tmp_path, capsys):
+    sc = tmp_path / "big.toml"
+    sc.write_text("duration = 2.0\n[voltages]\nV1 = [[0, 0], [1, 12]]\n[initial]\nxdot = 1e6\n")
+    assert main(["simulate", "--scenario", str(sc), "--out", str(tmp_path / "b.csv"),
+                 "--quiet"]) == 2
+    line = one_line_error(capsys, "does not stay finite at any step", "no --tol or --dt helps")
+    assert "looser --tol" not in line

@@ -92,6 +92,17 @@ def _positive(text: str) -> float:
     return value
 
 
+def seed_argument(text: str) -> int:
+    """A random seed: a whole number >= 0 (numpy's generators refuse negative ones)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
 def step_argument(text: str):
     """``--dt``: ``auto`` or a positive step [s]."""
     if text.strip().lower() == "auto":

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -191,7 +193,8 @@ def _add_search_arguments(p) -> None:
                    "reach the data's noise (default 24; 0: none)")
     p.add_argument("--no-continuation", action="store_true",
                    help="fit the whole logs at once (default: their first 4, 8, 16 ... s first)")
-    p.add_argument("--seed", type=int, default=0, help="of the global stage's draws")
+    p.add_argument("--seed", type=common.seed_argument, default=0,
+                   help="of the global stage's draws")
     p.add_argument(
         "--noise-rounds",
         type=int,
@@ -255,6 +258,7 @@ def run(args: argparse.Namespace) -> int:
     check_options(args)
     opts = parse_options(args)
 
+    from auvjax.logfile import log_warnings
     from auvjax.vehicle import load_vehicle
     from identification import read_log
     from identification.objective import expand_state_names
@@ -262,12 +266,17 @@ def run(args: argparse.Namespace) -> int:
 
     vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
     truth = load_vehicle(args.truth) if args.truth else None
+    check_distinct_logs(args.logs)
     logs = [read_log(path, vehicle) for path in args.logs]
     check_output_paths(args, logs)
+    for log in logs:
+        for line in log_warnings(log, vehicle.name):
+            common.warn(f"{log.path}: {line}")
     elements = expand_state_names(opts.free_initial, vehicle.n_thrusters)
     space = ParameterSpace(vehicle, args.free, tie=args.tie, bounds=opts.bounds,
                            transforms=opts.transforms)
     check_start(vehicle, space, opts.start)
+    check_truth(args.truth, truth, space)
     check_data(args, logs, space, elements, opts.noise, vehicle.n_thrusters)
     common.enable_compilation_cache()
     say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
@@ -392,6 +401,35 @@ def run_fit(args: argparse.Namespace, opts: _Options, vehicle, logs, method: str
         start=opts.start or None,
         progress=say,
     )
+
+
+def check_distinct_logs(paths) -> None:
+    """Each log once, and no two with the same file name (the report, the per-log figures and
+    the free initial states are keyed by it)."""
+    seen: dict[str, str] = {}
+    for p in paths:
+        key = Path(p).stem
+        if key in seen:
+            same = os.path.exists(p) and os.path.exists(seen[key]) \
+                and os.path.samefile(p, seen[key])
+            what = "the same log given twice" if same else "another log has the same name"
+            raise UserError(f"{p}: {what} ({seen[key]}); give each log once, under its own "
+                            "file name")
+        seen[key] = str(p)
+
+
+def check_truth(name, truth, space) -> None:
+    """Every fitted path exists in the --truth vehicle (else the comparison would fail after
+    the fit, with some outputs written)."""
+    from auvjax.vehicle import get_value
+
+    if truth is None:
+        return
+    for path in space.paths:
+        try:
+            get_value(truth, path)
+        except (UserError, KeyError, IndexError, ValueError) as exc:
+            raise UserError(f"--truth {name}: {exc}") from None
 
 
 def write_outputs(args: argparse.Namespace, result, truth) -> list[str]:

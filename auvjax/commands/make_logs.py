@@ -38,7 +38,8 @@ def register(sub) -> None:
     p.add_argument("--unperturbed", action="store_true",
                    help="the truth is VEHICLE as it is (default: the standard perturbation)")
     common.add_set_argument(p)
-    p.add_argument("--seed", type=int, default=0, help="noise and gap seed (default 0)")
+    p.add_argument("--seed", type=common.seed_argument, default=0,
+                   help="noise and gap seed (default 0)")
     p.add_argument("--noise-scale", type=float, default=1.0,
                    help="multiply every sensor's noise: a number >= 0 (0: noise-free)")
     p.add_argument("--gaps", type=int, default=2, help="dropouts per channel (default 2)")

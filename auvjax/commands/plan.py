@@ -102,7 +102,8 @@ def _register_planning(p) -> None:
     g.add_argument("--starts", type=int, default=32,
                    help="designs screened per run, half white noise and half rocking at the "
                    "vehicle's roll and pitch frequencies (default 32)")
-    g.add_argument("--seed", type=int, default=0, help="random starts and draws (default 0)")
+    g.add_argument("--seed", type=common.seed_argument, default=0,
+                   help="random starts and draws (default 0)")
     g.add_argument("--out", metavar="DIR", help="folder for the run TOMLs, report and figures")
 
 

@@ -178,6 +178,9 @@ class InputGrid:
         return (t > 0) & (t < self.duration - self.rest - 1e-9 * self.duration)
 
     def check(self) -> None:
+        if not (math.isfinite(self.knot_dt) and self.knot_dt > 0):
+            raise UserError(f"--knot-dt must be a positive number of seconds, got "
+                            f"{self.knot_dt!r}")
         n = self.duration / self.knot_dt
         if not (self.knot_dt > 0 and abs(n - round(n)) < 1e-9 * max(n, 1) and round(n) >= 1):
             raise UserError(f"--knot-dt {self.knot_dt:g} s does not divide the run's "
@@ -247,6 +250,9 @@ class ExperimentModel:
         if unknown:
             raise UserError(f"--sensors: channel(s) {', '.join(unknown)} cannot be predicted "
                             "for a free run")
+        if not self.grid.knot_dt >= self.dt * (1 - 1e-9):
+            raise UserError(f"--knot-dt {self.grid.knot_dt:g} s: must be at least the planner's "
+                            f"step, {self.dt:g} s")
         steps = int(round(self.duration / self.dt))
         self.n_steps = steps
         # weights (C, T): 1/sigma at the samples each sensor takes, 0 elsewhere
@@ -438,16 +444,19 @@ class PlanSettings:
         if not self.rest_tolerance > 0:
             raise UserError(f"--rest-tolerance must be > 0 (m/s and rad/s), got "
                             f"{self.rest_tolerance!r}")
-        if not (0 <= self.slack and 0 <= self.slack_deg < self.attitude_limit_deg):
+        if not 0 < self.attitude_limit_deg < 89:
+            raise UserError(f"--attitude-limit must be in (0, 89) deg, got "
+                            f"{self.attitude_limit_deg!r}")
+        if not self.attitude_limit_deg > self.slack_deg:
+            raise UserError(f"--attitude-limit {self.attitude_limit_deg:g} deg: must be above the "
+                            f"attitude penalty's slack, {self.slack_deg:g} deg")
+        if not (0 <= self.slack and 0 <= self.slack_deg):
             raise UserError(f"penalty slack must be >= 0 (and below the attitude limit), got "
                             f"{self.slack!r} m and {self.slack_deg!r} deg")
         if self.robust < 0 or self.constraint_draws < 0:
             raise UserError("--robust and the constraint draws must be >= 0")
         if not 0 <= self.spread < 1:
             raise UserError(f"--spread must be in [0, 1), got {self.spread!r}")
-        if not 0 < self.attitude_limit_deg < 89:
-            raise UserError(f"--attitude-limit must be in (0, 89) deg, got "
-                            f"{self.attitude_limit_deg!r}")
 
 
 @dataclass(frozen=True)

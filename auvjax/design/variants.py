@@ -253,7 +253,7 @@ def read_table(vehicle: Vehicle, path: str | os.PathLike) -> Variants:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise SweepError(f"{path}: cannot read variants table: {exc.strerror}") from None
     except UnicodeDecodeError:
