@@ -344,6 +344,8 @@ def parse_vehicle(data: Mapping[str, Any], source: str = "<vehicle>") -> Vehicle
     schema = dict(_TOP_SCHEMA, body=None, drag=None, thrusters=None)
     _check_keys(pre, data, schema, _TOP_OPTIONAL)
     name = _check_str(pre, "name", data["name"])
+    if not isinstance(data.get("description", ""), str):
+        raise VehicleError(f"{pre}description: expected a string, got {data['description']!r}")
     top = {k: jnp.asarray(_check_array(pre, k, data[k], *_TOP_SCHEMA[k])) for k in ("rho", "g")}
     groups = {
         key: _build_group(cls, sch, f"{pre}[{key}].", data[key])

@@ -738,6 +738,24 @@ def test_vehicle_rules_added_by_the_probe(auviking, tmp_path):
         load_vehicle(esc)
 
 
+@pytest.mark.slow
+def test_resume_of_a_file_no_sweep_wrote_says_so(tmp_path, capsys):
+    out = tmp_path / "s.csv"
+    out.write_text("a,b\n1,2\n")
+    assert main(["sweep", "--scenario", "dive", "--vary", "body.mass=31:33:3", "--out",
+                 str(out), "--resume", "--dt", "0.01", *SHORT]) == 2
+    one_line_error(capsys, str(out), "not a sweep file")
+    assert out.read_text() == "a,b\n1,2\n"
+
+
+def test_a_description_must_be_text(tmp_path):
+    src = (Path(__file__).resolve().parents[1] / "auvjax" / "data" / "auviking.toml").read_text()
+    bad = tmp_path / "d.toml"
+    bad.write_text("description = 5\n" + src)
+    with pytest.raises(VehicleError, match="description: expected a string, got 5"):
+        load_vehicle(bad)
+
+
 def test_a_diverging_step_counts_as_failed(auviking):
     """An explicit step far past RK4's limit: finite but absurd states (1e83 m) once passed the
     non-finite check, and their squares made NaN thrust; past 1e12 is divergence."""

@@ -277,6 +277,9 @@ def read_rows(plan: SweepPlan, path: Path) -> dict[int, np.ndarray]:
         raise SweepError(f"{path}: cannot read sweep file for --resume: {exc.strerror}") from None
     lines = text.split("\n")[:-1]  # the last piece is "" or an append cut short
     meta, n = read_header(lines)
+    if "sweep" not in meta:
+        raise SweepError(f"{path}: --resume: not a sweep file (no '# sweep:' line at its top); "
+                         "resume the file a sweep wrote, or leave out --resume")
     for key, want in plan.meta.items():
         if key in ("sweep", "block"):  # rows do not depend on the block (complete ones are kept)
             continue
