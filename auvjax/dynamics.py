@@ -127,6 +127,9 @@ def _evaluate(x, c: Coefficients, volts, implicit=None):
         raise ValueError(
             f"state has {x.shape[0]} elements, expected {expected} for {n} thrusters"
         )
+    if jnp.shape(volts)[:1] != (n,):
+        raise ValueError(f"voltages have shape {jnp.shape(volts)}, expected ({n}, ...): one per "
+                         f"thruster of the vehicle's {n}")
     vel_I, betadot, beta = kin.rows(x[st.VEL]), kin.rows(x[st.RATES]), kin.rows(x[st.ANGLES])
 
     # Kinematics: body velocities from the inertial state.

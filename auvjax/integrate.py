@@ -31,7 +31,7 @@ from auvjax import dynamics
 from auvjax import state as st
 from auvjax.errors import UserError
 from auvjax.inputs import InputError, VoltageProfile
-from auvjax.vehicle import Vehicle
+from auvjax.vehicle import Vehicle, batched_field
 
 if TYPE_CHECKING:
     from auvjax.scenarios import Scenario
@@ -292,18 +292,27 @@ def raise_for_status(status: Status, dt, theta_limit_deg: float = THETA_LIMIT_DE
         raise SimulationError(f"{what} stopped: {msg} at t = {t_fail:.6g} s", t_fail, code)
 
 
+def _seconds(name: str, value) -> float:
+    """A time as a positive finite float: Python, numpy and 0-d JAX numbers are all accepted
+    (not bools, strings or arrays of more than one value)."""
+    try:
+        ok = not isinstance(value, bool | str) and np.ndim(value) == 0
+        number = float(value) if ok else math.nan
+    except (TypeError, ValueError):
+        number = math.nan
+    if not (math.isfinite(number) and number > 0):
+        raise InputError(f"{name} must be a positive number of seconds, got {value!r}")
+    return number
+
+
 def time_grid(duration: float, dt: float, output_dt: float | None = None) -> tuple[int, int]:
     """(steps per output, number of outputs) for a run, after checking the numbers fit.
 
     Raises:
         InputError: dt or duration not positive, or not whole multiples of each other.
     """
-    for name, value in (("duration", duration), ("dt", dt)):
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise InputError(f"{name} must be a positive number, got {value!r}")
-    output_dt = dt if output_dt is None else output_dt
-    if not (math.isfinite(output_dt) and output_dt > 0):
-        raise InputError(f"output_dt must be a positive number, got {output_dt!r}")
+    duration, dt = _seconds("duration", duration), _seconds("dt", dt)
+    output_dt = dt if output_dt is None else _seconds("output_dt", output_dt)
     k = round(output_dt / dt)
     if k < 1 or abs(k * dt - output_dt) > 1e-9 * output_dt:
         raise InputError(f"output_dt = {output_dt:g} s is not a whole multiple of dt = {dt:g} s")
@@ -448,6 +457,10 @@ def rk4_rollout(
     """
     n_steps = u_half.shape[0]
     k = int(steps_per_output)
+    if u_full.shape[0] != n_steps + 1 or u_full.shape[1:] != u_half.shape[1:]:
+        raise ValueError(f"inputs at the steps' starts have shape {u_full.shape}, at their "
+                         f"middles {u_half.shape}: expected (N + 1, ...) and (N, ...), the same "
+                         "trailing shape")
     if n_steps % k:
         raise ValueError(f"{n_steps} steps is not a multiple of steps_per_output = {k}")
     if checkpoint not in (True, False, "step", "output"):
@@ -565,6 +578,7 @@ def rollout(
         (xs, status): xs of shape (N / k + 1, 12 + 2n, *batch) including x0.
     """
     theta = st.ANGLES.start + 1
+    v_full, v_half = jnp.asarray(v_full, x0.dtype), jnp.asarray(v_half, x0.dtype)
     return rk4_rollout(
         _model, (dynamics.coefficients(vehicle),), x0, v_full, v_half, dt, steps_per_output,
         theta_index=theta, theta_limit_deg=theta_limit_deg, checkpoint=checkpoint,
@@ -631,6 +645,12 @@ def prepare_run(
         InputError: a time grid, inputs, initial state or method that do not fit.
     """
     k, n_out = time_grid(duration, dt, output_dt)
+    duration, dt = _seconds("duration", duration), _seconds("dt", dt)
+    batched = batched_field(vehicle)
+    if batched is not None:
+        raise InputError(f"simulate takes an unbatched vehicle ({batched} has batch axes); for "
+                         "a batch of variants use auvjax.sweep, or rollout with a batch-last "
+                         "state")
     n = vehicle.n_thrusters
     if not isinstance(inputs, VoltageProfile):
         raise InputError(f"inputs must be a VoltageProfile, got {type(inputs).__name__}")
@@ -711,7 +731,7 @@ def simulate(
     """
     run = prepare_run(vehicle, inputs, duration, dt, output_dt, x0, theta_limit_deg, method)
     dtype = run.t_out.dtype
-    xs, status = _simulate_jit(vehicle, run.x0, run.v_full, run.v_half, jnp.asarray(dt, dtype),
-                               run.k, run.theta_limit_deg, method)
-    raise_for_status(status, dt, theta_limit_deg)
+    xs, status = _simulate_jit(vehicle, run.x0, run.v_full, run.v_half,
+                               jnp.asarray(run.dt, dtype), run.k, run.theta_limit_deg, method)
+    raise_for_status(status, run.dt, theta_limit_deg)
     return Trajectory(run.t_out, xs, run.volts_out)

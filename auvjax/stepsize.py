@@ -179,6 +179,21 @@ def _padded(profiles):
     return np.stack(ts), np.stack(vs)
 
 
+def _check_runs(vehicle, profiles, x0s) -> None:
+    """One profile per run with the vehicle's voltage count, and x0s (12 + 2n, runs), finite."""
+    n = vehicle.n_thrusters
+    bad = [i for i, p in enumerate(profiles) if p.n_thrusters != n]
+    if bad:
+        raise UserError(f"choose_step: profile {bad[0]} gives {profiles[bad[0]].n_thrusters} "
+                        f"voltages, the vehicle has {n} thrusters")
+    want = (st.size(n), len(profiles))
+    if np.shape(x0s) != want:
+        raise UserError(f"choose_step: initial states have shape {np.shape(x0s)}, expected "
+                        f"{want} (state elements, runs)")
+    if not np.all(np.isfinite(np.asarray(x0s, np.float64))):
+        raise UserError("choose_step: an initial state is not finite")
+
+
 def choose_step(vehicle, profiles, duration: float, x0s, interval: float, *,
                 tol=DEFAULT_TOL, method: str = "imex", cap: float = DT_MAX,
                 floor: float = DT_FLOOR, masks=None, say=None) -> StepChoice:
@@ -198,6 +213,7 @@ def choose_step(vehicle, profiles, duration: float, x0s, interval: float, *,
     Raises:
         StepError: no candidate down to ``floor`` meets the target.
     """
+    _check_runs(vehicle, profiles, x0s)
     steps = ladder(interval, cap, floor)
     n_out = max(1, math.ceil(duration / interval - 1e-9))
     dtype = jnp.asarray(vehicle.rho).dtype

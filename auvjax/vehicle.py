@@ -51,6 +51,7 @@ __all__ = [
     "get_value",
     "set_values",
     "batch_vehicle",
+    "batched_field",
     "scalar_paths",
     "check_values",
     "check_vehicle",
@@ -700,6 +701,15 @@ def set_values(vehicle: Vehicle, values: Mapping[str, Any]) -> Vehicle:
     return vehicle
 
 
+def batched_field(vehicle: Vehicle) -> str | None:
+    """The first field that carries batch axes (more dimensions than the schema gives it),
+    None for an unbatched vehicle."""
+    for leaf in _leaves(vehicle):
+        if np.ndim(_get_chain(vehicle, leaf.chain)) > len(leaf.shape):
+            return leaf.prefix
+    return None
+
+
 def batch_vehicle(vehicle: Vehicle, values: Mapping[str, Any]) -> Vehicle:
     """A batch-last vehicle: each path in ``values`` gets a (B,) array of values.
 
@@ -707,6 +717,10 @@ def batch_vehicle(vehicle: Vehicle, values: Mapping[str, Any]) -> Vehicle:
     every other leaf stays as it is and broadcasts. The dynamics accept this layout directly
     together with a state of shape (12 + 2n, B).
     """
+    flat = [k for k, v in values.items() if np.ndim(v) != 1]
+    if flat:
+        raise VehicleError(f"batch_vehicle: {flat[0]}: expected a 1-D array of values, one per "
+                           f"variant, got shape {np.shape(values[flat[0]])}")
     sizes = {int(np.shape(v)[0]) for v in values.values()}
     if len(sizes) != 1:
         raise VehicleError(f"batch_vehicle: value arrays differ in length: {sorted(sizes)}")

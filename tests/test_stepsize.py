@@ -192,3 +192,15 @@ def test_unreachable_tolerance_from_the_cli_exits_2_with_the_reason(tmp_path):
     assert err[-1].startswith(f"auvjax fit: error: {log}: no step down to ")
     assert "meets the accuracy target (1e-14 m" in err[-1] and "terminate" not in out.stderr
     assert not (tmp_path / "f.toml").exists()
+
+
+def test_choose_step_checks_its_runs_before_probing(auviking):
+    prof = VoltageProfile.piecewise_linear([[(0, 0)], [(0, 12)], [(0, 0)]], 3)
+    two = VoltageProfile.piecewise_linear([[(0, 0)], [(0, 12)]], 2)
+    cases = [([two], np.zeros((18, 1)), "profile 0 gives 2 voltages, the vehicle has 3"),
+             ([prof], np.zeros(18), r"shape \(18,\), expected \(18, 1\)"),
+             ([prof, prof], np.zeros((18, 1)), r"expected \(18, 2\)"),
+             ([prof], np.full((18, 1), np.nan), "not finite")]
+    for profiles, x0s, words in cases:
+        with pytest.raises(UserError, match=words):
+            stepsize.choose_step(auviking, profiles, 1.0, x0s, 0.05)

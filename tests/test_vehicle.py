@@ -10,6 +10,7 @@ import pytest
 from auvjax.vehicle import (
     VehicleError,
     batch_vehicle,
+    batched_field,
     dump_vehicle,
     expand_paths,
     get_value,
@@ -205,3 +206,12 @@ def test_batch_vehicle_layout():
     assert b.drag.cd.shape == (3,)  # untouched leaves stay unbatched
     with pytest.raises(VehicleError, match="differ in length"):
         batch_vehicle(SHIPPED, {"body.mass": jnp.ones(2), "rho": jnp.ones(3)})
+
+
+def test_batch_vehicle_wants_one_value_per_variant():
+    veh = load_vehicle("auviking")
+    with pytest.raises(VehicleError, match=r"drag.cd\[0\]: expected a 1-D array of values"):
+        batch_vehicle(veh, {"drag.cd[0]": 1.0})
+    assert batched_field(veh) is None
+    assert batched_field(batch_vehicle(veh, {"thrusters.port.gamma": np.ones(2)})) == \
+        "thrusters.port.gamma"
