@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import time
 from pathlib import Path
 from typing import NamedTuple
@@ -410,8 +409,7 @@ def check_distinct_logs(paths) -> None:
     for p in paths:
         key = Path(p).stem
         if key in seen:
-            same = os.path.exists(p) and os.path.exists(seen[key]) \
-                and os.path.samefile(p, seen[key])
+            same = common._same_file(p, seen[key])
             what = "the same log given twice" if same else "another log has the same name"
             raise UserError(f"{p}: {what} ({seen[key]}); give each log once, under its own "
                             "file name")
@@ -428,7 +426,7 @@ def check_truth(name, truth, space) -> None:
     for path in space.paths:
         try:
             get_value(truth, path)
-        except (UserError, KeyError, IndexError, ValueError) as exc:
+        except UserError as exc:
             raise UserError(f"--truth {name}: {exc}") from None
 
 

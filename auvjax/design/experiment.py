@@ -182,7 +182,7 @@ class InputGrid:
             raise UserError(f"--knot-dt must be a positive number of seconds, got "
                             f"{self.knot_dt!r}")
         n = self.duration / self.knot_dt
-        if not (self.knot_dt > 0 and abs(n - round(n)) < 1e-9 * max(n, 1) and round(n) >= 1):
+        if not (abs(n - round(n)) < 1e-9 * max(n, 1) and round(n) >= 1):
             raise UserError(f"--knot-dt {self.knot_dt:g} s does not divide the run's "
                             f"{self.duration:g} s into a whole number of intervals")
         if not (math.isfinite(self.vmax) and self.vmax > 0):
@@ -451,7 +451,7 @@ class PlanSettings:
             raise UserError(f"--attitude-limit {self.attitude_limit_deg:g} deg: must be above the "
                             f"attitude penalty's slack, {self.slack_deg:g} deg")
         if not (0 <= self.slack and 0 <= self.slack_deg):
-            raise UserError(f"penalty slack must be >= 0 (and below the attitude limit), got "
+            raise UserError(f"penalty slack must be >= 0, got "
                             f"{self.slack!r} m and {self.slack_deg!r} deg")
         if self.robust < 0 or self.constraint_draws < 0:
             raise UserError("--robust and the constraint draws must be >= 0")
