@@ -248,7 +248,7 @@ def scenario_input(name: str | None) -> str | None:
     return None if not name or name in BUILTIN else name
 
 
-def _same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
     try:
         return os.path.samefile(a, b)
     except OSError:
@@ -329,12 +329,12 @@ def check_outputs(
         path = str(path)
         _check_output_file(option, path, len(item) > 2 and item[2] == "plot")
         for what, src in inputs:
-            if _same_file(path, src):
+            if same_file(path, src):
                 raise UserError(
                     f"{option} {path}: is also an input ({what}); refusing to overwrite it"
                 )
         for other, prev in seen:
-            if _same_file(path, prev):
+            if same_file(path, prev):
                 raise UserError(f"{option} {path}: {other} writes the same file")
         seen.append((option, path))
 

@@ -409,7 +409,7 @@ def check_distinct_logs(paths) -> None:
     for p in paths:
         key = Path(p).stem
         if key in seen:
-            same = common._same_file(p, seen[key])
+            same = common.same_file(p, seen[key])
             what = "the same log given twice" if same else "another log has the same name"
             raise UserError(f"{p}: {what} ({seen[key]}); give each log once, under its own "
                             "file name")
