@@ -71,10 +71,10 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from auvjax.commands import common
+    from auvjax import xla
     from auvjax.io import atomic_write_text
 
-    common.enable_compilation_cache()
+    xla.enable_compilation_cache()
     rep = json.loads((args.plan / "report.json").read_text())
     names = ([n.strip() for n in args.coefficients.split(",") if n.strip()]
              if args.coefficients else [d["name"] for d in rep["not_reached"]])

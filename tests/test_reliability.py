@@ -445,7 +445,7 @@ CACHE_SCRIPT = textwrap.dedent("""
     import sys, warnings
     from pathlib import Path
     import auvjax, jax, jax.numpy as jnp
-    from auvjax.commands.common import enable_compilation_cache
+    from auvjax.xla import enable_compilation_cache
     enable_compilation_cache()
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     with warnings.catch_warnings(record=True) as w:
@@ -605,7 +605,7 @@ def test_implausible_voltage_and_current_are_warned_about(tmp_path, capsys, monk
 
 
 def test_summary_prints_no_negative_zero():
-    from auvjax.commands.common import format_summary
+    from auvjax.commands.outputs import format_summary
 
     s = {k: -1e-6 for k in ("distance", "dx", "dy", "dz", "rise", "top_speed", "final_speed",
                             "descent_speed", "yaw_change", "max_abs_roll", "max_abs_pitch")}

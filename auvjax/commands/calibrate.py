@@ -13,7 +13,8 @@ import json
 import time
 from pathlib import Path
 
-from auvjax.commands import common
+from auvjax import xla
+from auvjax.commands import arguments, outputs
 
 HELP = "calibrate the estimated coefficients to the seed report's figures"
 
@@ -21,7 +22,7 @@ HELP = "calibrate the estimated coefficients to the seed report's figures"
 def register(sub) -> None:
     p = sub.add_parser("calibrate", help=HELP,
                        description=HELP + " (auvjax/studies/calibration.py).")
-    common.add_vehicle_argument(p, optional=True)
+    arguments.add_vehicle_argument(p, optional=True)
     p.add_argument("--out", help="calibrated vehicle TOML to write "
                    "(the shipped one: auvjax/data/auviking-calibrated.toml)")
     p.add_argument("--report", help="markdown report to write (and the same as JSON beside it, "
@@ -53,12 +54,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--report {args.report!r}: expected a .md file (a .json twin is "
                         "written beside it)")
     twin = str(Path(args.report).with_suffix(".json")) if args.report else None
-    common.check_outputs(
+    outputs.check_outputs(
         [("--out", args.out), ("--report", args.report), ("--report (its .json twin)", twin)],
-        inputs=[("the vehicle file", common.vehicle_input(args.vehicle))],
+        inputs=[("the vehicle file", outputs.vehicle_input(args.vehicle))],
     )
     vehicle = load_vehicle(args.vehicle)
-    common.enable_compilation_cache()
+    xla.enable_compilation_cache()
     result = calibration.calibrate(vehicle, include=args.include, exclude=args.exclude,
                                    checks=not args.no_checks,
                                    max_iterations=args.max_iterations, progress=say)

@@ -13,7 +13,7 @@ import shlex
 import sys
 import tomllib
 
-from auvjax.commands import common
+from auvjax.commands import arguments, outputs
 
 HELP = "estimate a vehicle file from a hull box and a mass (strip theory, drag tables)"
 
@@ -45,11 +45,12 @@ def register(sub) -> None:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.error = common.one_line_error(p.prog)  # bad arguments fail with one line, like other errors
+    # bad arguments fail with one line, like other errors
+    p.error = arguments.one_line_error(p.prog)
     _add_box_arguments(p)
     _add_coefficient_arguments(p)
     _add_body_arguments(p)
-    common.add_set_argument(p)
+    arguments.add_set_argument(p)
     p.set_defaults(func=run)
 
 
@@ -177,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
     if args.inertia is not None and len(args.inertia) not in (3, 9):
         n = len(args.inertia)
         raise HullError(f"--inertia: expected 3 numbers (Ixx Iyy Izz) or 9, got {n}")
-    common.check_outputs([("--out", args.out)], inputs=[("the --thrusters file", args.thrusters)])
+    outputs.check_outputs([("--out", args.out)], inputs=[("the --thrusters file", args.thrusters)])
     thrusters = load_thrusters(args.thrusters) if args.thrusters else None
     vehicle, comments = _estimate(args, thrusters)
     if args.set:
@@ -226,8 +227,8 @@ def _estimate(args: argparse.Namespace, thrusters):
 
 def _apply_set(vehicle, comments: dict[str, str], assignments: list[str]):
     """``vehicle`` with the --set values; each one noted in ``comments`` (updated in place)."""
-    values = common.parse_assignments(vehicle, assignments)
-    vehicle = common.apply_overrides(vehicle, values)
+    values = arguments.parse_assignments(vehicle, assignments)
+    vehicle = arguments.apply_overrides(vehicle, values)
     for path, value in values.items():
         key = path.split("[", 1)[0]
         note = f"{path} = {value:g} set by --set"

@@ -12,7 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
-from auvjax.commands import common
+from auvjax.commands import arguments, outputs
 
 HELP = "export a vehicle as a Fossen-form set (JSON), a Gazebo URDF or a Stonefish scenario"
 FORMATS = ("fossen", "gazebo", "stonefish")
@@ -30,8 +30,8 @@ example: auvjax export auviking --format fossen --out auviking.json
 
 
 def register(sub) -> None:
-    p = common.command_parser(sub, "export", HELP, _EPILOG)
-    common.add_vehicle_argument(p)
+    p = arguments.command_parser(sub, "export", HELP, _EPILOG)
+    arguments.add_vehicle_argument(p)
     p.add_argument("--format", required=True, help="fossen | gazebo | stonefish")
     p.add_argument("--out", required=True, metavar="FILE", help="the file to write")
     p.add_argument("--report", metavar="FILE",
@@ -47,7 +47,7 @@ def register(sub) -> None:
                    help="velocity ranges [m/s] over which the drag's centre-of-pressure "
                    "moments are fitted by least squares (default u=0:1,v=-1:1,w=-1:1: "
                    "surge forward only)")
-    common.add_set_argument(p)
+    arguments.add_set_argument(p)
     p.set_defaults(func=run)
 
 
@@ -92,10 +92,10 @@ def run(args: argparse.Namespace) -> int:
     from auvjax.io import atomic_write_text
 
     fmt, ranges = _check_args(args)
-    vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
+    vehicle = arguments.load_vehicle_with_overrides(args.vehicle, args.set)
     report_path = args.report or default_report(args.out)
-    common.check_outputs([("--out", args.out), ("--report", report_path)],
-                         inputs=[("the vehicle file", common.vehicle_input(args.vehicle))])
+    outputs.check_outputs([("--out", args.out), ("--report", report_path)],
+                         inputs=[("the vehicle file", outputs.vehicle_input(args.vehicle))])
     ff, eq = fossen.fossen_form(vehicle, origin=args.origin, supply=args.supply, ranges=ranges)
     header = (f"auvjax {__version__}: auvjax export of {args.vehicle} ({fmt} format); SI units; "
               f"{fossen.REFERENCE}")

@@ -19,7 +19,8 @@ from typing import NamedTuple
 import numpy as np
 
 from auvjax import state as st
-from auvjax.commands import common
+from auvjax import xla
+from auvjax.commands import arguments, budget, outputs
 from auvjax.errors import UserError
 
 HELP = "fit vehicle / thruster coefficients to tank and bench logs"
@@ -40,13 +41,13 @@ def _bound(text: str):
     if ":" not in text:
         raise ValueError("expected LOWER:UPPER (either side may be empty)")
     lo, hi = text.split(":", 1)
-    num = common.finite_number
+    num = arguments.finite_number
     return (num(lo) if lo.strip() else None, num(hi) if hi.strip() else None)
 
 
 def register(sub) -> None:
     p = sub.add_parser("fit", help=HELP, description=HELP + ".")
-    common.add_vehicle_argument(p)
+    arguments.add_vehicle_argument(p)
     _add_problem_arguments(p)
     _add_simulation_arguments(p)
     _add_search_arguments(p)
@@ -111,7 +112,7 @@ def _add_simulation_arguments(p) -> None:
     p.add_argument("--method", choices=("rk4", "imex"), default=None,
                    help="the integrator with a given --dt (default rk4; imex: stable where "
                    "stiff thrusters limit RK4's step, e.g. the T200's 2-3 ms)")
-    common.add_tol_argument(p)
+    arguments.add_tol_argument(p)
     p.add_argument("--workers", default="1", metavar="N",
                    help="split the logs into up to N groups balanced by duration, simulated and "
                    "linearised in N threads (one core each): about N times faster per "
@@ -187,7 +188,7 @@ def _add_search_arguments(p) -> None:
                    "reach the data's noise (default 24; 0: none)")
     p.add_argument("--no-continuation", action="store_true",
                    help="fit the whole logs at once (default: their first 4, 8, 16 ... s first)")
-    p.add_argument("--seed", type=common.seed_argument, default=0,
+    p.add_argument("--seed", type=arguments.seed_argument, default=0,
                    help="of the global stage's draws")
     p.add_argument(
         "--noise-rounds",
@@ -219,7 +220,7 @@ def _add_verdict_arguments(p) -> None:
         metavar="NAME=VALUE",
         help="start a free parameter from VALUE instead of the vehicle's",
     )
-    common.add_set_argument(p)
+    arguments.add_set_argument(p)
     p.add_argument(
         "--truth",
         metavar="VEHICLE",
@@ -233,7 +234,7 @@ def _add_output_arguments(p) -> None:
     p.add_argument(
         "--plot", help="overview figure; one figure per log is written beside it (NAME-<log>.png)"
     )
-    common.add_yes_argument(p)
+    budget.add_yes_argument(p)
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
@@ -259,7 +260,7 @@ def run(args: argparse.Namespace) -> int:
     from identification.objective import expand_state_names
     from identification.parameters import ParameterSpace
 
-    vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
+    vehicle = arguments.load_vehicle_with_overrides(args.vehicle, args.set)
     truth = load_vehicle(args.truth) if args.truth else None
     check_distinct_logs(args.logs)
     logs = [read_log(path, vehicle) for path in args.logs]
@@ -269,14 +270,14 @@ def run(args: argparse.Namespace) -> int:
     check_output_paths(args, logs)
     for log in logs:
         for line in log_warnings(log, vehicle.name):
-            common.warn(f"{log.path}: {line}")
+            arguments.warn(f"{log.path}: {line}")
     elements = expand_state_names(opts.free_initial, vehicle.n_thrusters, vehicle.attitude)
     space = ParameterSpace(vehicle, args.free, tie=args.tie, bounds=opts.bounds,
                            transforms=opts.transforms)
     check_start(vehicle, space, opts.start)
     check_truth(args.truth, truth, space)
     check_data(args, logs, space, elements, opts.noise, vehicle.n_thrusters)
-    common.enable_compilation_cache()
+    xla.enable_compilation_cache()
     say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
     method = choose_step(args, opts, vehicle, logs, space, elements, say)
     result = run_fit(args, opts, vehicle, logs, method, say)
@@ -324,12 +325,12 @@ def check_options(args: argparse.Namespace) -> None:
 def parse_options(args: argparse.Namespace) -> _Options:
     """--bound, --transform, --noise, --start and --free-initial, parsed."""
     return _Options(
-        bounds=common.assignments(args.bound, "bound", _bound),
-        transforms=common.assignments(args.transform, "transform", str),
-        noise=common.assignments(args.noise, "noise", common.finite_number),
-        start=common.assignments(args.start, "start", common.finite_number),
+        bounds=arguments.assignments(args.bound, "bound", _bound),
+        transforms=arguments.assignments(args.transform, "transform", str),
+        noise=arguments.assignments(args.noise, "noise", arguments.finite_number),
+        start=arguments.assignments(args.start, "start", arguments.finite_number),
         free_initial=tuple(n.strip() for n in args.free_initial.split(",") if n.strip()),
-        bias=common.bias_channels(args.bias),
+        bias=arguments.bias_channels(args.bias),
     )
 
 
@@ -437,7 +438,7 @@ def check_distinct_logs(paths) -> None:
     for p in paths:
         key = Path(p).stem
         if key in seen:
-            same = common.same_file(p, seen[key])
+            same = outputs.same_file(p, seen[key])
             what = "the same log given twice" if same else "another log has the same name"
             raise UserError(f"{p}: {what} ({seen[key]}); give each log once, under its own "
                             "file name")
@@ -511,16 +512,16 @@ def print_result(result, truth, written: list[str], t_start: float) -> None:
 def check_output_paths(args: argparse.Namespace, logs) -> None:
     """--out, --report, --plot and the per-log figures beside it: writable, distinct, and
     none of them an input (the vehicle, a log, --truth)."""
-    outputs = [("--out", args.out), ("--report", args.report), ("--plot", args.plot, "plot")]
+    files = [("--out", args.out), ("--report", args.report), ("--plot", args.plot, "plot")]
     if args.plot:
         from identification.plots import log_figure_path
 
-        outputs += [("--plot", str(log_figure_path(args.plot, log.name)), "plot") for log in logs]
-    common.check_outputs(
-        outputs,
+        files += [("--plot", str(log_figure_path(args.plot, log.name)), "plot") for log in logs]
+    outputs.check_outputs(
+        files,
         inputs=[
-            ("the vehicle file", common.vehicle_input(args.vehicle)),
-            ("the --truth vehicle", common.vehicle_input(args.truth)),
+            ("the vehicle file", outputs.vehicle_input(args.vehicle)),
+            ("the --truth vehicle", outputs.vehicle_input(args.truth)),
             *(("a log", path) for path in args.logs),
         ],
     )
@@ -614,5 +615,5 @@ def check_memory(args, logs, n_free: int, n_samples: int, n_thrusters: int,
     at = f"--dt {step:g}" if dt is None else f"dt {step:g} s, the largest --dt auto takes"
     hint = (f"; {longest.path} spans {longest.duration / 3600:.3g} h in {len(longest.t):,} rows:"
             " is its time column in seconds?" if longest.duration > 86400 else "")
-    common.check_cost(f"the logs ({steps:.4g} steps at {at}, {n_free} free values{hint})", 0.0,
+    budget.check_cost(f"the logs ({steps:.4g} steps at {at}, {n_free} free values{hint})", 0.0,
                       nbytes, args.yes)

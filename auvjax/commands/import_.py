@@ -12,7 +12,7 @@ import argparse
 import math
 from pathlib import Path
 
-from auvjax.commands import common
+from auvjax.commands import outputs
 from auvjax.errors import UserError
 
 HELP = "import ROS bags, ArduPilot/PX4 logs and CSV files as log CSVs, through a map file"
@@ -77,12 +77,12 @@ def check_files(args: argparse.Namespace, imap) -> list[Path]:
     """The output folder and files: not an input (a log or the map), not twice."""
     from auvjax.importing import builtin_maps, output_name
 
-    common.check_output_folder("--out-dir", args.out_dir)
+    outputs.check_output_folder("--out-dir", args.out_dir)
     outs = [Path(args.out_dir) / output_name(f) for f in args.files]
     inputs = [(f"the log {f}", f) for f in args.files]
     if str(args.map).lower() not in builtin_maps():
         inputs.append(("the map", args.map))
-    common.check_outputs([("--out-dir", o) for o in outs], inputs=inputs)
+    outputs.check_outputs([("--out-dir", o) for o in outs], inputs=inputs)
     return outs
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from auvjax.commands import common
+from auvjax.commands import arguments, outputs
 
 HELP = "turn a Fossen-form parameter set (JSON) into an auvjax vehicle file"
 
@@ -24,7 +24,7 @@ example: auvjax import-vehicle docs/bluerov2/von_benzon_2022.json --format fosse
 
 
 def register(sub) -> None:
-    p = common.command_parser(sub, "import-vehicle", HELP, _EPILOG)
+    p = arguments.command_parser(sub, "import-vehicle", HELP, _EPILOG)
     p.add_argument("file", metavar="FILE", help="the parameter set (JSON)")
     p.add_argument("--format", required=True, help="fossen (the only input format)")
     p.add_argument("--out", required=True, metavar="FILE", help="vehicle TOML to write")
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--fold-speed: must be > 0, got {args.fold_speed:g}")
     if args.box is not None and not all(x > 0 for x in args.box):
         raise UserError(f"--box: every size must be > 0, got {args.box}")
-    common.check_outputs([("--out", args.out)],
+    outputs.check_outputs([("--out", args.out)],
                          inputs=[("the parameter set", args.file),
                                  ("the --thrusters file", args.thrusters)])
     ff = fossen.load_fossen(args.file)

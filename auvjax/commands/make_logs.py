@@ -15,14 +15,14 @@ import argparse
 import math
 from pathlib import Path
 
-from auvjax.commands import common
+from auvjax.commands import arguments, budget, outputs
 
 HELP = "make noisy, gappy, multi-rate synthetic logs (free and bench) from a known vehicle"
 
 
 def register(sub) -> None:
     p = sub.add_parser("make-logs", help=HELP, description=HELP + ".")
-    common.add_vehicle_argument(p, optional=True)
+    arguments.add_vehicle_argument(p, optional=True)
     p.add_argument("--out-dir", required=True, help="folder for the log CSVs and truth.toml")
     p.add_argument("--scenarios", default="dive,surge,turn,zigzag",
                    help="free-swimming manoeuvres (dive, surge, turn, zigzag; '' for none)")
@@ -37,8 +37,8 @@ def register(sub) -> None:
                    help="sensor suite of the bench logs (default bench)")
     p.add_argument("--unperturbed", action="store_true",
                    help="the truth is VEHICLE as it is (default: the standard perturbation)")
-    common.add_set_argument(p)
-    p.add_argument("--seed", type=common.seed_argument, default=0,
+    arguments.add_set_argument(p)
+    p.add_argument("--seed", type=arguments.seed_argument, default=0,
                    help="noise and gap seed (default 0)")
     p.add_argument("--noise-scale", type=float, default=1.0,
                    help="multiply every sensor's noise: a number >= 0 (0: noise-free)")
@@ -46,7 +46,7 @@ def register(sub) -> None:
     p.add_argument("--dt", type=float, default=1e-3,
                    help="RK4 step of the truth runs (default 0.001)")
     p.add_argument("--bench-duration", type=float, default=20.0, help="bench log length [s]")
-    common.add_yes_argument(p)
+    budget.add_yes_argument(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run)
 
@@ -65,8 +65,8 @@ def run(args: argparse.Namespace) -> int:
     check_scaled_noise(args, {**sensors, **(bench_sensors or {})})
     perturbed = {} if args.unperturbed else synthetic.perturbation(base)
     if args.set:
-        perturbed.update(common.parse_assignments(base, args.set))
-    truth = common.apply_overrides(base, perturbed, "--set" if args.set else "perturbation")
+        perturbed.update(arguments.parse_assignments(base, args.set))
+    truth = arguments.apply_overrides(base, perturbed, "--set" if args.set else "perturbation")
     bench = bench_thrusters(truth, args.bench)
     out = Path(args.out_dir)
     check_outputs_and_cost(args, truth, names, bench)
@@ -139,11 +139,11 @@ def check_outputs_and_cost(args: argparse.Namespace, truth, names: list[str],
     from identification import synthetic
 
     out = Path(args.out_dir)
-    common.check_output_folder("--out-dir", args.out_dir)
+    outputs.check_output_folder("--out-dir", args.out_dir)
     files = [out / "truth.toml", *(out / f"{n}.csv" for n in names)]
     files += [out / f"bench-{truth.thrusters[k].name}.csv" for k in bench]
-    common.check_outputs([("--out-dir", f) for f in files],
-                         inputs=[("the vehicle file", common.vehicle_input(args.vehicle))],
+    outputs.check_outputs([("--out-dir", f) for f in files],
+                         inputs=[("the vehicle file", outputs.vehicle_input(args.vehicle))],
                          lock=False)  # (inside the locked folder)
     runs = [(f"--scenarios {n}", synthetic.SCENARIOS[n].duration) for n in names]
     runs += [(f"--bench-duration {args.bench_duration:g}", args.bench_duration)] * len(bench)
@@ -152,8 +152,8 @@ def check_outputs_and_cost(args: argparse.Namespace, truth, names: list[str],
             k, n_out = time_grid(duration, args.dt, 0.01)
         except UserError as exc:
             raise UserError(f"{what} at --dt {args.dt:g}: {exc}") from None
-        seconds, nbytes = common.run_cost(k * n_out, n_out, truth.n_thrusters)
-        common.check_cost(f"{what} at --dt {args.dt:g}: {k * n_out:,} RK4 steps",
+        seconds, nbytes = budget.run_cost(k * n_out, n_out, truth.n_thrusters)
+        budget.check_cost(f"{what} at --dt {args.dt:g}: {k * n_out:,} RK4 steps",
                           seconds, nbytes, args.yes)
 
 

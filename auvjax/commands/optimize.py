@@ -13,7 +13,8 @@ import argparse
 import math
 import time
 
-from auvjax.commands import common
+from auvjax import xla
+from auvjax.commands import arguments, budget, outputs
 
 HELP = "choose vehicle fields within bounds that minimise an objective of a manoeuvre (BFGS)"
 
@@ -23,7 +24,7 @@ def register(sub) -> None:
 
     terms = "; ".join(f"{k} [{u}]: {d}" for k, (u, d) in TERMS.items())
     p = sub.add_parser("optimize", help=HELP, description=HELP + ".")
-    common.add_vehicle_argument(p, optional=True)
+    arguments.add_vehicle_argument(p, optional=True)
     p.add_argument(
         "--scenario",
         default="surge",
@@ -75,9 +76,9 @@ def register(sub) -> None:
         metavar="N",
         help="JAX devices for --grid; on CPU the number of host devices (default: cores)",
     )
-    common.add_time_arguments(p)
-    common.add_set_argument(p)
-    common.add_yes_argument(p)
+    arguments.add_time_arguments(p)
+    arguments.add_set_argument(p)
+    budget.add_yes_argument(p)
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -92,13 +93,13 @@ def run(args: argparse.Namespace) -> int:
     from auvjax.design import gradient as ds
 
     t_start = time.perf_counter()
-    vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set).astype(jnp.float64)
-    scenario = common.scenario_with_overrides(args, vehicle)
-    common.check_outputs(
+    vehicle = arguments.load_vehicle_with_overrides(args.vehicle, args.set).astype(jnp.float64)
+    scenario = arguments.scenario_with_overrides(args, vehicle)
+    outputs.check_outputs(
         [("--out", args.out), ("--plot", args.plot, "plot")],
         inputs=[
-            ("the vehicle file", common.vehicle_input(args.vehicle)),
-            ("the scenario file", common.scenario_input(args.scenario)),
+            ("the vehicle file", outputs.vehicle_input(args.vehicle)),
+            ("the scenario file", outputs.scenario_input(args.scenario)),
             *(("an --objective-fn file", f.rpartition(":")[0]) for f in args.objective_fn),
         ],
     )
@@ -113,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.gtol > 0:
         raise ds.DesignError(f"--gtol must be > 0, got {args.gtol}")
     counts = grid_counts(args.grid, len(variables))
-    common.enable_compilation_cache()
+    xla.enable_compilation_cache()
     scenario = step_and_sizes(args, scenario, vehicle, len(variables), counts)
     res = ds.optimize(
         vehicle,
@@ -159,12 +160,12 @@ def step_and_sizes(args, scenario, vehicle, n_variables: int, counts):
     """The scenario at its step (as given, or the largest RK4 step meeting --tol on the
     starting design), after checking the run's (and the grid's) size at the largest candidate
     step and again at the chosen one."""
-    common.check_run(args, scenario, vehicle, tangents=n_variables, repeats=3 * args.maxiter)
-    scenario, _ = common.choose_step(args, scenario, vehicle, "rk4",
+    budget.check_run(args, scenario, vehicle, tangents=n_variables, repeats=3 * args.maxiter)
+    scenario, _ = arguments.choose_step(args, scenario, vehicle, "rk4",
                                      quiet=getattr(args, "quiet", False))
     # One objective and gradient (one tangent per variable) per BFGS evaluation, ~3 per
     # iteration; the grid is a sweep of its points.
-    common.check_run(args, scenario, vehicle, tangents=n_variables, repeats=3 * args.maxiter)
+    budget.check_run(args, scenario, vehicle, tangents=n_variables, repeats=3 * args.maxiter)
     if counts:
         from auvjax.commands.sweep import check_sweep_size
 

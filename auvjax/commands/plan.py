@@ -31,7 +31,8 @@ import sys
 import time
 from pathlib import Path
 
-from auvjax.commands import common
+from auvjax import xla
+from auvjax.commands import arguments, outputs
 
 PLAN_FIGURES = ("inputs.png", "paths.png", "errors.png")
 HELP = "predict what a tank experiment's logs will identify (standard errors, identifiability)"
@@ -39,7 +40,7 @@ HELP = "predict what a tank experiment's logs will identify (standard errors, id
 
 def register(sub) -> None:
     p = sub.add_parser("plan", help=HELP, description=HELP + ".")
-    common.add_vehicle_argument(p, optional=True)
+    arguments.add_vehicle_argument(p, optional=True)
     p.add_argument("--free", required=True,
                    help="the coefficients to identify, as for auvjax fit (comma list, globs)")
     p.add_argument("--tie", action="append", default=[], metavar="GLOB",
@@ -103,7 +104,7 @@ def _register_planning(p) -> None:
     g.add_argument("--starts", type=int, default=32,
                    help="designs screened per run, half white noise and half rocking at the "
                    "vehicle's roll and pitch frequencies (default 32)")
-    g.add_argument("--seed", type=common.seed_argument, default=0,
+    g.add_argument("--seed", type=arguments.seed_argument, default=0,
                    help="random starts and draws (default 0)")
     g.add_argument("--out", metavar="DIR", help="folder for the run TOMLs, report and figures")
 
@@ -161,13 +162,13 @@ def _evaluate(args) -> int:
     from identification.parameters import ParameterSpace
 
     t0 = time.perf_counter()
-    vehicle = common.load_vehicle_with_overrides(args.vehicle, [])
+    vehicle = arguments.load_vehicle_with_overrides(args.vehicle, [])
     suite = _suite(args, vehicle)
     runs = _runs(vehicle, args.evaluate)
     ParameterSpace(vehicle, args.free, tie=args.tie or None)  # --free checked before compute
-    common.check_outputs([("--report", args.report)],
-                         inputs=[("the vehicle file", common.vehicle_input(args.vehicle))])
-    common.enable_compilation_cache()
+    outputs.check_outputs([("--report", args.report)],
+                         inputs=[("the vehicle file", outputs.vehicle_input(args.vehicle))])
+    xla.enable_compilation_cache()
     pr = predict(vehicle, runs, args.free, suite, tie=args.tie or None,
                  rse_threshold=args.rse_threshold, corr_threshold=args.corr_threshold)
     if not args.quiet:
@@ -201,13 +202,13 @@ def _plan_inputs(args, vehicle):
                       rest_tolerance=args.rest_tolerance)
     ps.check()
     em = ExperimentModel(vehicle, args.free, _suite(args, vehicle), grid, tie=args.tie or None)
-    common.check_output_folder("--out", args.out)
+    outputs.check_output_folder("--out", args.out)
     if Path(args.out).is_dir():  # a folder made here holds no input; an existing one may
         names = [f"run{r + 1}.toml" for r in range(ps.runs)] + ["report.json", "report.md"]
         outs = [("--out", str(Path(args.out) / n)) for n in names]
         outs += [("--out", str(Path(args.out) / n), "plot") for n in PLAN_FIGURES]
-        common.check_outputs(outs, inputs=[
-            ("the vehicle file", common.vehicle_input(args.vehicle)),
+        outputs.check_outputs(outs, inputs=[
+            ("the vehicle file", outputs.vehicle_input(args.vehicle)),
             ("--sensors", args.sensors)], lock=False)  # (inside the locked folder)
     return tank, grid, ps, em
 
@@ -226,9 +227,9 @@ def _plan(args) -> int:
     from auvjax.design.experiment import not_at_rest, optimize_inputs
 
     t0 = time.perf_counter()
-    vehicle = common.load_vehicle_with_overrides(args.vehicle, [])
+    vehicle = arguments.load_vehicle_with_overrides(args.vehicle, [])
     tank, grid, ps, em = _plan_inputs(args, vehicle)
-    common.enable_compilation_cache()
+    xla.enable_compilation_cache()
     say = (lambda m: None) if args.quiet else \
         (lambda m: print(f"[{time.perf_counter() - t0:6.1f} s] {m}", flush=True))
     res = optimize_inputs(em, tank, ps, progress=say)

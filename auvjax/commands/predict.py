@@ -13,7 +13,8 @@ import argparse
 import math
 import time
 
-from auvjax.commands import common
+from auvjax import xla
+from auvjax.commands import arguments, outputs
 from auvjax.errors import UserError
 
 HELP = "predict a log open loop from its inputs and its first seconds, scored per channel"
@@ -21,7 +22,7 @@ HELP = "predict a log open loop from its inputs and its first seconds, scored pe
 
 def register(sub) -> None:
     p = sub.add_parser("predict", help=HELP, description=HELP + ".")
-    common.add_vehicle_argument(p)
+    arguments.add_vehicle_argument(p)
     p.add_argument("log", metavar="LOG.csv", help="a free-mode log (formats.md)")
     p.add_argument("--window", type=float, default=2.0, metavar="W",
                    help="seconds of the log's start whose samples give the initial state and "
@@ -47,7 +48,7 @@ def register(sub) -> None:
     p.add_argument("--time-offset", type=float, default=None, metavar="S",
                    help="the measurements are stamped S seconds later than the commands "
                    "(default: the vehicle's [instruments] time_offset, else 0)")
-    common.add_set_argument(p)
+    arguments.add_set_argument(p)
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -64,9 +65,9 @@ def run(args: argparse.Namespace) -> int:
                                          or abs(args.time_offset) > 10.0):
         raise UserError(f"--time-offset must be a number of seconds within +-10, got "
                         f"{args.time_offset!r}")
-    noise = common.assignments(args.noise, "noise", common.finite_number)
-    vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
-    bias = default_bias(vehicle) if args.bias.strip() == "auto" else common.bias_channels(
+    noise = arguments.assignments(args.noise, "noise", arguments.finite_number)
+    vehicle = arguments.load_vehicle_with_overrides(args.vehicle, args.set)
+    bias = default_bias(vehicle) if args.bias.strip() == "auto" else arguments.bias_channels(
         args.bias)
     log = read_log(args.log, vehicle)
     if log.mode != "free":
@@ -74,10 +75,10 @@ def run(args: argparse.Namespace) -> int:
                         f"mode {log.mode!r}")
     if not args.window < log.duration:
         raise UserError(f"--window {args.window:g}: the log spans only {log.duration:g} s")
-    common.check_outputs(
+    outputs.check_outputs(
         [("--out", args.out), ("--report", args.report), ("--plot", args.plot, "plot")],
-        inputs=[("the vehicle file", common.vehicle_input(args.vehicle)), ("the log", args.log)])
-    common.enable_compilation_cache()
+        inputs=[("the vehicle file", outputs.vehicle_input(args.vehicle)), ("the log", args.log)])
+    xla.enable_compilation_cache()
     say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
     dt, method = _step(args, vehicle, log, say)
     settings = Settings(dt=dt, method=method, time_offset=args.time_offset)
@@ -90,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         _print(pred, time.perf_counter() - t_start)
     if not pred.ok:
-        common.warn(pred.message)
+        arguments.warn(pred.message)
         return 1
     return 0
 

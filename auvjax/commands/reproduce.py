@@ -12,7 +12,8 @@ import argparse
 import time
 from pathlib import Path
 
-from auvjax.commands import common
+from auvjax import xla
+from auvjax.commands import outputs
 
 HELP = "reproduce the seed report's manoeuvres: table of its figures beside the model's, figures"
 DEFAULT_OUT = "docs/reproduction"
@@ -42,12 +43,12 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     say = (lambda s: None) if args.quiet else print
     out = Path(args.out)
-    common.check_output_folder("--out", args.out)
+    outputs.check_output_folder("--out", args.out)
     if not 30 <= args.dpi <= 300:
         raise UserError(f"--dpi must be between 30 and 300, got {args.dpi}")
     v_ref = load_vehicle(args.reference)
     v_cal = load_vehicle(args.calibrated)
-    common.enable_compilation_cache()
+    xla.enable_compilation_cache()
     say(f"reproduce: {len(reproduction.CASES)} runs on {v_ref.name} and {v_cal.name}")
     rows, runs, vehicles = reproduction.reproduce(v_ref, v_cal, progress=say)
     t_runs = time.perf_counter() - t_start

@@ -6,14 +6,15 @@ from __future__ import annotations
 import argparse
 import time
 
-from auvjax.commands import common
+from auvjax import xla
+from auvjax.commands import arguments, budget, outputs
 
 HELP = "simulate a manoeuvre, write the log CSV and a summary figure"
 
 
 def register(sub) -> None:
     p = sub.add_parser("simulate", help=HELP, description=HELP + ".")
-    common.add_vehicle_argument(p, optional=True)
+    arguments.add_vehicle_argument(p, optional=True)
     p.add_argument(
         "--scenario",
         default="surge",
@@ -22,10 +23,10 @@ def register(sub) -> None:
     )
     p.add_argument("--out", help="log CSV to write (formats.md, mode free)")
     p.add_argument("--plot", help="figure to write (PNG, SVG or PDF)")
-    common.add_time_arguments(p)
-    common.add_set_argument(p)
+    arguments.add_time_arguments(p)
+    arguments.add_set_argument(p)
     p.add_argument("--float32", action="store_true", help="integrate in float32 (default float64)")
-    common.add_yes_argument(p)
+    budget.add_yes_argument(p)
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -61,21 +62,21 @@ def run(args: argparse.Namespace) -> int:
     from auvjax.logfile import log_columns, write_log
 
     t_start = time.perf_counter()
-    vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
-    scenario = common.scenario_with_overrides(args, vehicle)
-    common.check_outputs(
+    vehicle = arguments.load_vehicle_with_overrides(args.vehicle, args.set)
+    scenario = arguments.scenario_with_overrides(args, vehicle)
+    outputs.check_outputs(
         [("--out", args.out), ("--plot", args.plot, "plot")],
         inputs=[
-            ("the vehicle file", common.vehicle_input(args.vehicle)),
-            ("the scenario file", common.scenario_input(args.scenario)),
+            ("the vehicle file", outputs.vehicle_input(args.vehicle)),
+            ("the scenario file", outputs.scenario_input(args.scenario)),
         ],
     )
     dtype = jnp.float32 if args.float32 else jnp.float64
-    common.enable_compilation_cache()
-    common.check_run(args, scenario, vehicle)  # with --dt auto: at the largest candidate
-    scenario, choice = common.choose_step(args, scenario, vehicle, "imex", quiet=args.quiet)
+    xla.enable_compilation_cache()
+    budget.check_run(args, scenario, vehicle)  # with --dt auto: at the largest candidate
+    scenario, choice = arguments.choose_step(args, scenario, vehicle, "imex", quiet=args.quiet)
     if choice is not None:
-        common.check_run(args, scenario, vehicle)
+        budget.check_run(args, scenario, vehicle)
     vehicle = vehicle.astype(dtype)
     profile = scenario.profile(vehicle)
     x0 = scenario.initial_state(vehicle, dtype)
@@ -95,10 +96,10 @@ def run(args: argparse.Namespace) -> int:
     s = postprocess.summary(out, n)
     for k, name in enumerate(vehicle.thruster_names, start=1):
         peak = s[f"peak_current{k}"]
-        if peak > common.CURRENT_WARNING_A:
-            common.warn(
+        if peak > arguments.CURRENT_WARNING_A:
+            arguments.warn(
                 f"thruster {name}: peak motor current {peak:.4g} A (more than "
-                f"{common.CURRENT_WARNING_A:g} A): check the voltages and motor constants"
+                f"{arguments.CURRENT_WARNING_A:g} A): check the voltages and motor constants"
             )
     if args.out:
         meta = {
@@ -125,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"{vehicle.name}, scenario {scenario.name}: {scenario.duration:g} s at dt = "
               f"{scenario.dt:g} s ({round(scenario.duration / scenario.dt)} {scenario.method} "
               "steps)")
-        print(common.format_summary(s, vehicle.thruster_names))
+        print(outputs.format_summary(s, vehicle.thruster_names))
         print(f"simulate: {t_sim:.3f} s (including any compile); command total "
               f"{time.perf_counter() - t_start:.2f} s after imports")
         for what in ("out", "plot"):

@@ -15,7 +15,8 @@ import math
 import time
 from pathlib import Path
 
-from auvjax.commands import common
+from auvjax import xla
+from auvjax.commands import arguments, budget, outputs
 from auvjax.errors import UserError
 
 HELP = "run many vehicle variants of a manoeuvre as one batched run, one row of metrics each"
@@ -23,7 +24,7 @@ HELP = "run many vehicle variants of a manoeuvre as one batched run, one row of 
 
 def register(sub) -> None:
     p = sub.add_parser("sweep", help=HELP, description=HELP + ".")
-    common.add_vehicle_argument(p, optional=True)
+    arguments.add_vehicle_argument(p, optional=True)
     p.add_argument(
         "--scenario",
         default="surge",
@@ -87,10 +88,10 @@ def register(sub) -> None:
     p.add_argument("--coordinator-timeout", type=float, default=120.0, metavar="S",
                    help="with --coordinator: how long to wait for the coordinator (process 0) "
                    "to answer, and it for the others [s] (default 120)")
-    common.add_time_arguments(p)
-    common.add_set_argument(p)
+    arguments.add_time_arguments(p)
+    arguments.add_set_argument(p)
     p.add_argument("--float32", action="store_true", help="integrate in float32 (default float64)")
-    common.add_yes_argument(p)
+    budget.add_yes_argument(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=run)
 
@@ -218,14 +219,14 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.chunk is not None and args.chunk < 1:
         raise sw.SweepError(f"--chunk must be >= 1, got {args.chunk}")
-    vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
-    scenario = common.scenario_with_overrides(args, vehicle)
+    vehicle = arguments.load_vehicle_with_overrides(args.vehicle, args.set)
+    scenario = arguments.scenario_with_overrides(args, vehicle)
     metric_files = [m.split("=", 1)[-1].rpartition(":")[0] for m in args.metric]
-    common.check_outputs(
+    outputs.check_outputs(
         [("--out", args.out), ("--plot", args.plot, "plot")],
         inputs=[
-            ("the vehicle file", common.vehicle_input(args.vehicle)),
-            ("the scenario file", common.scenario_input(args.scenario)),
+            ("the vehicle file", outputs.vehicle_input(args.vehicle)),
+            ("the scenario file", outputs.scenario_input(args.scenario)),
             ("the --variants table", args.variants),
             *(("a --metric file", f) for f in metric_files),
         ],
@@ -246,9 +247,9 @@ def run(args: argparse.Namespace) -> int:
         check_plottable(variants, "--plot")
     metrics = user_metrics(args.metric)
     vehicle = vehicle.astype(jnp.float32 if args.float32 else jnp.float64)
-    common.enable_compilation_cache()
+    xla.enable_compilation_cache()
     ahead = compile_ahead(args, scenario, vehicle, variants, metrics)
-    scenario, choice = common.choose_step(args, scenario, vehicle, "rk4",
+    scenario, choice = arguments.choose_step(args, scenario, vehicle, "rk4",
                                           variants=representatives(vehicle, variants),
                                           quiet=args.quiet)
     if choice is not None:  # the size again, at the chosen step
@@ -326,11 +327,11 @@ def warn_peak_current(res) -> None:
     if "peak_current" not in res.names:
         return
     peak = res.column("peak_current")
-    high = np.flatnonzero(peak > common.CURRENT_WARNING_A)
+    high = np.flatnonzero(peak > arguments.CURRENT_WARNING_A)
     if high.size:
-        common.warn(
+        arguments.warn(
             f"{high.size} of {len(peak)} variants draw a peak motor current above "
-            f"{common.CURRENT_WARNING_A:g} A (variant {high[0]}: {peak[high[0]]:.4g} A): "
+            f"{arguments.CURRENT_WARNING_A:g} A (variant {high[0]}: {peak[high[0]]:.4g} A): "
             "check the voltages and motor constants"
         )
 
@@ -362,15 +363,15 @@ def check_sweep_size(args, scenario, vehicle, n_variants: int, n_columns: int, w
     (shared with ``auvjax optimize --grid``); ``what`` names the option that sets its size."""
     import jax
 
-    k, n_out = scenario.check_times(common.scenario_source(args))
+    k, n_out = scenario.check_times(arguments.scenario_source(args))
     devices = jax.local_devices()[: args.devices or None]
-    seconds, nbytes = common.sweep_cost(
+    seconds, nbytes = budget.sweep_cost(
         k * n_out, n_out, vehicle.n_thrusters, n_variants, n_columns, 2 * n_columns,
         getattr(args, "chunk", None), len(devices), devices[0].platform,
     )
-    common.check_cost(
+    budget.check_cost(
         f"{what}: {n_variants:,} variants x {k * n_out:,} RK4 steps ({scenario.duration:g} s "
-        f"of {common.scenario_source(args)} at dt = {scenario.dt:g} s) on {len(devices)} "
+        f"of {arguments.scenario_source(args)} at dt = {scenario.dt:g} s) on {len(devices)} "
         "device(s)", seconds, nbytes, args.yes,
     )
 

@@ -22,7 +22,8 @@ import argparse
 import json
 import math
 
-from auvjax.commands import common
+from auvjax import xla
+from auvjax.commands import outputs
 
 HELP = "fit a thruster model to steady-state bench sheets, or predict them"
 FORMATS = ("bluerobotics",)
@@ -106,7 +107,7 @@ def run_fit(args: argparse.Namespace) -> int:
     if not THRUSTER_NAME.fullmatch(args.name):
         raise UserError(f"--name {args.name!r}: a thruster's name is letters, digits, '_' or '-' "
                         "(starting with a letter or '_')")
-    common.check_outputs([("--out", args.out), ("--report", args.report),
+    outputs.check_outputs([("--out", args.out), ("--report", args.report),
                           ("--plot", args.plot, "plot")],
                          [("bench sheet", f) for f in args.files])
     if args.out and args.model == "yoerger":
@@ -119,7 +120,7 @@ def run_fit(args: argparse.Namespace) -> int:
             raise UserError(f"{path}: the same supply voltage ({p.supply[0]:g} V) as "
                             f"{by_supply[float(p.supply[0])]}: one sheet per supply voltage")
         by_supply[float(p.supply[0])] = path
-    common.enable_compilation_cache()
+    xla.enable_compilation_cache()
     print(f"thruster fit: {len(points)} sheet(s), {sum(len(p) for p in points)} points "
           f"({', '.join(f'{p.supply[0]:g} V' for p in points)}); model {args.model}", flush=True)
     template = dataclasses.replace(sd.t200_template(), name=args.name)
@@ -208,7 +209,7 @@ def run_predict(args: argparse.Namespace) -> int:
     from auvjax.vehicle import VehicleError, load_thrusters, load_vehicle
     from identification import steady as sd
 
-    common.check_outputs([("--out", args.out)],
+    outputs.check_outputs([("--out", args.out)],
                          [("thrusters file", args.thrusters), ("bench sheet", args.file)])
     try:
         thrusters = load_thrusters(args.thrusters)
