@@ -24,6 +24,7 @@ from auvjax import (  # noqa: E402
 )
 from auvjax.dynamics import state_derivative
 from auvjax.errors import UserError
+from auvjax.fields import batch_vehicle, expand_paths, get_value, set_values
 from auvjax.hull import estimate_vehicle
 from auvjax.inputs import InputError, VoltageProfile
 from auvjax.integrate import (
@@ -41,17 +42,8 @@ from auvjax.postprocess import outputs, summary
 from auvjax.scenarios import BUILTIN as BUILTIN_SCENARIOS
 from auvjax.scenarios import Scenario, ScenarioError, get_scenario, load_scenario
 from auvjax.stepsize import StepChoice, StepError, choose_step
-from auvjax.vehicle import (
-    Vehicle,
-    VehicleError,
-    batch_vehicle,
-    dump_vehicle,
-    expand_paths,
-    get_value,
-    load_vehicle,
-    save_vehicle,
-    set_values,
-)
+from auvjax.vehicle import Vehicle, VehicleError
+from auvjax.vehicle_file import dump_vehicle, load_vehicle, save_vehicle
 from auvjax.xla import configure as configure_xla  # call before any JAX work (auvjax.xla)
 
 __all__ = [

@@ -64,7 +64,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax.errors import UserError
-from auvjax.vehicle import Body, Drag, Thruster, Vehicle, load_vehicle
+from auvjax.vehicle import Body, Drag, Thruster, Vehicle
+from auvjax.vehicle_file import load_vehicle
 
 __all__ = [
     "HullError",

@@ -31,9 +31,11 @@ import numpy as np
 from auvjax import attitude, dynamics
 from auvjax import state as st
 from auvjax.errors import UserError
+from auvjax.fields import batched_field
 from auvjax.inputs import InputError, VoltageProfile
 from auvjax.timegrid import positive_seconds, time_grid
-from auvjax.vehicle import Vehicle, batched_field, load_vehicle
+from auvjax.vehicle import Vehicle
+from auvjax.vehicle_file import load_vehicle
 
 if TYPE_CHECKING:
     from auvjax.scenarios import Scenario

@@ -17,9 +17,9 @@ from bench_harness import Bench, aot, timeit
 from bench_sections import DT, surge
 
 import auvjax
+from auvjax.fields import set_values
 from auvjax.inputs import VoltageProfile
 from auvjax.integrate import rollout, stage_voltages
-from auvjax.vehicle import set_values
 
 GRAD_PATHS = (
     "drag.cd[0]", "drag.cd[1]", "drag.cd[2]",

@@ -15,8 +15,8 @@ from bench_hlo import count_jaxpr, loop_body_stats
 from bench_sections import DT, batched_fn, cd_values, surge
 
 from auvjax import dynamics
+from auvjax.fields import batch_vehicle
 from auvjax.integrate import rk4_step
-from auvjax.vehicle import batch_vehicle
 
 
 def sec_flops(b: Bench):

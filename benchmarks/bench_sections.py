@@ -18,9 +18,10 @@ import numpy_model as nm
 from bench_harness import Bench, aot, block, timeit
 
 import auvjax
+from auvjax.fields import batch_vehicle, set_values
 from auvjax.inputs import VoltageProfile
 from auvjax.integrate import rollout, simulate, stage_voltages
-from auvjax.vehicle import batch_vehicle, load_vehicle, set_values
+from auvjax.vehicle_file import load_vehicle
 
 DT = 1e-3
 BATCH_K = 100  # batched rows keep every 100th state (0.1 s): a 4096 x 30 s trajectory fits

@@ -25,8 +25,9 @@ from bench_profile import ELEM_FLOPS, elementwise_kernel
 from bench_sections import BATCH_K, DT, cd_values, profile_as, surge
 
 import auvjax
+from auvjax.fields import batch_vehicle
 from auvjax.integrate import rollout, stage_voltages
-from auvjax.vehicle import batch_vehicle, load_vehicle
+from auvjax.vehicle_file import load_vehicle
 
 RUN = HERE / "run.py"  # the worker is `run.py --worker OUT.json`
 

@@ -32,7 +32,7 @@ jax.config.update("jax_enable_x64", True)
 
 from auvjax import esc  # noqa: E402
 from auvjax import thruster as thr  # noqa: E402
-from auvjax.vehicle import load_thrusters, load_vehicle  # noqa: E402
+from auvjax.vehicle_file import load_thrusters, load_vehicle  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 TABLE = HERE.parents[1] / "shared" / "data" / "bluerov-liu" / "measuredthrust.txt"

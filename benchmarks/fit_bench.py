@@ -190,7 +190,7 @@ def run_fit_rows(b):
 
 
 def _truth_value(truth, estimate):
-    from auvjax.vehicle import get_value
+    from auvjax.fields import get_value
 
     return get_value(truth, estimate.paths[0])
 

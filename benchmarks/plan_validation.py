@@ -62,8 +62,8 @@ def as_run(scenario):
 
 def fit_design(vehicle, truth_values, runs, free, suite, tank, rng, folder: Path) -> dict:
     """Logs of ``runs`` on the truth (numpy model), the fit from ``vehicle``, the margins."""
+    from auvjax.fields import set_values
     from auvjax.logfile import write_log
-    from auvjax.vehicle import set_values
     from identification import fit, read_log
 
     truth = set_values(vehicle, truth_values)
@@ -114,7 +114,7 @@ def predicted_at(vehicle, truth: dict, scenarios, free, suite) -> dict:
     when it knows the true values: what separates the prediction's own accuracy from the
     effect of planning at values 30% off."""
     from auvjax.design.planning import predict
-    from auvjax.vehicle import set_values
+    from auvjax.fields import set_values
 
     pr = predict(set_values(vehicle, truth), scenarios, free, suite)
     return {e.name: float(e.std_error) for e in pr.estimates}

@@ -49,7 +49,7 @@ CORR = 0.95
 def crb(case_dir: Path, case: sc.Case, info: dict):
     """{name: (truth, crb std error, identifiable, reason)} at the truth of a case."""
     from auvjax import state as st
-    from auvjax.vehicle import load_vehicle
+    from auvjax.vehicle_file import load_vehicle
     from identification import FitProblem, Settings, read_log
     from identification.objective import expand_state_names
     from identification.parameters import ParameterSpace

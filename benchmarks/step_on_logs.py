@@ -33,7 +33,7 @@ def main() -> int:
     auvjax.configure_xla()
     from auvjax import simulate
     from auvjax.inputs import VoltageProfile
-    from auvjax.vehicle import load_vehicle
+    from auvjax.vehicle_file import load_vehicle
     from identification import read_log
 
     veh = load_vehicle("auviking")

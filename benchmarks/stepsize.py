@@ -56,7 +56,7 @@ def stability_table():
     jax.config.update("jax_enable_x64", True)
     from auvjax import BUILTIN_SCENARIOS, simulate, stepsize
     from auvjax.integrate import SimulationError
-    from auvjax.vehicle import builtin_vehicles, load_vehicle
+    from auvjax.vehicle_file import builtin_vehicles, load_vehicle
 
     veh = load_vehicle(builtin_vehicles()["auviking"])
     rows = []
@@ -108,7 +108,8 @@ def sweep_rows(work: Path):
     import numpy_model as nm
 
     from auvjax import BUILTIN_SCENARIOS
-    from auvjax.vehicle import builtin_vehicles, load_vehicle, set_values
+    from auvjax.fields import set_values
+    from auvjax.vehicle_file import builtin_vehicles, load_vehicle
 
     veh = load_vehicle(builtin_vehicles()["auviking"])
     prof = BUILTIN_SCENARIOS["surge"].profile(veh)

@@ -68,7 +68,7 @@ def _layout(name: str):
     """(vehicle, roles) for a layout: roles maps 'surge', 'yaw', 'heave', 'sway' to lists of
     (thruster index, sign) that produce that motion."""
     from auvjax.hull import estimate_vehicle
-    from auvjax.vehicle import load_vehicle
+    from auvjax.vehicle_file import load_vehicle
 
     base = load_vehicle("auviking")
     if name == "auviking":
@@ -218,7 +218,7 @@ class Case:
 
 
 def draw_truth(vehicle, rng) -> dict:
-    from auvjax.vehicle import expand_paths, get_value
+    from auvjax.fields import expand_paths, get_value
 
     out = {}
     for p in expand_paths(vehicle, "drag.cd"):
@@ -295,9 +295,10 @@ def make_log(q, run, pose, suite, rng, gaps=1, return_clean=False):
 
 def write_case(case: Case, folder: Path) -> dict:
     """Write the case's logs, truth.toml, vehicle.toml and case.json into folder (once)."""
+    from auvjax.fields import set_values
     from auvjax.io import atomic_write_text
     from auvjax.logfile import write_log
-    from auvjax.vehicle import save_vehicle, set_values
+    from auvjax.vehicle_file import save_vehicle
 
     folder = Path(folder)
     meta_path = folder / "case.json"

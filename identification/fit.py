@@ -28,8 +28,9 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from auvjax.fields import get_value
 from auvjax.logfile import third_differences
-from auvjax.vehicle import Vehicle, get_value
+from auvjax.vehicle import Vehicle
 from identification.logs import Log
 from identification.objective import FitProblem, FitSetupError, Settings
 from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt

@@ -37,7 +37,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from auvjax.vehicle import Vehicle, VehicleError, expand_paths, get_value, set_values
+from auvjax.fields import expand_paths, get_value, set_values
+from auvjax.vehicle import Vehicle, VehicleError
 
 __all__ = ["FreeParameter", "ParameterSpace", "TRANSFORMS", "apply_parameters",
            "default_transform"]

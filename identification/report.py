@@ -22,7 +22,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from auvjax.io import atomic_write_text
-from auvjax.vehicle import Vehicle, save_vehicle
+from auvjax.vehicle import Vehicle
+from auvjax.vehicle_file import save_vehicle
 from identification.fit import FitResult, correlated_residuals_note, truth_comparison
 
 __all__ = ["report_dict", "write_report", "format_summary", "save_fitted_vehicle", "leaf_of",

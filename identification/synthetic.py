@@ -24,12 +24,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax import postprocess
+from auvjax.fields import expand_paths, get_value, set_values
 from auvjax.inputs import VoltageProfile
 from auvjax.integrate import simulate
 from auvjax.logfile import bench_log_columns, log_columns
 from auvjax.scenarios import Scenario
 from auvjax.stand import BenchInputs, bench_outputs, simulate_bench
-from auvjax.vehicle import Vehicle, expand_paths, get_value, set_values
+from auvjax.vehicle import Vehicle
 from identification.sensors import Sensor, expand_sensors, load_sensors
 
 __all__ = [

@@ -91,7 +91,7 @@ calibration changed five of the model's estimates (net buoyancy, the centre of b
 height, the blade map's CLmax and CDmax, and the yaw drag K_r); everything else is the
 reference vehicle's."""),
         code("""
-from auvjax.vehicle import get_value, scalar_paths
+from auvjax.fields import get_value, scalar_paths
 
 changed = [p for p in scalar_paths(vehicle)
            if float(get_value(vehicle, p)) != float(get_value(reference, p))]

@@ -19,7 +19,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 def test_the_example_vehicle_loads_and_its_map_is_the_builtin_one():
     """bluerov.toml: six T200s where the thesis puts them, the MRP chart, the pressure sensor
     0.15 m aft; map.toml is the builtin bluerov-liu map (one source of the campaign's facts)."""
-    from auvjax.vehicle import load_vehicle
+    from auvjax.vehicle_file import load_vehicle
 
     v = load_vehicle(EXAMPLE / "bluerov.toml")
     assert v.attitude == "mrp" and v.n_thrusters == 6 and float(v.body.mass) == 6.621
@@ -41,7 +41,7 @@ def test_the_example_thrusters_give_the_campaigns_bench_table_at_16_v():
 
     from auvjax import esc
     from auvjax import thruster as thr
-    from auvjax.vehicle import load_vehicle
+    from auvjax.vehicle_file import load_vehicle
 
     th = load_vehicle(EXAMPLE / "bluerov.toml").thrusters[0]
     d = np.loadtxt(DATA / "measuredthrust.txt", skiprows=1)

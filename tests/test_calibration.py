@@ -13,9 +13,10 @@ import pytest
 
 from auvjax import load_vehicle, outputs, set_values, simulate
 from auvjax.cli import main
+from auvjax.fields import expand_paths, get_value, scalar_paths
 from auvjax.scenarios import Scenario
 from auvjax.studies import calibration
-from auvjax.vehicle import builtin_vehicles, expand_paths, get_value, scalar_paths
+from auvjax.vehicle_file import builtin_vehicles
 from identification import FeatureError, Run, Target, fit_features, sensitivity
 from identification.features import FeatureProblem, parse_feature
 from identification.parameters import ParameterSpace

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from auvjax import dynamics, kinematics, state
+from auvjax.fields import set_values
 from auvjax.integrate import rk4_step
-from auvjax.vehicle import load_vehicle, set_values
+from auvjax.vehicle_file import load_vehicle
 
 V = load_vehicle("auviking")
 L, W, H = 0.5969, 0.4445, 0.14605
@@ -177,7 +178,8 @@ def test_map_back_eqs_7_8():
 
 def test_kinetic_energy_conserved_without_drag_thrusters_or_restoring_moment():
     """E = 1/2 v (M + M_A) v + 1/2 w (I + M_A) w is invariant under the rigid-body terms alone."""
-    from auvjax.vehicle import Vehicle, expand_paths
+    from auvjax.fields import expand_paths
+    from auvjax.vehicle import Vehicle
 
     veh = set_values(V, {p: 0.0 for p in expand_paths(V, "drag.cd,drag.rotational,"
                                                          "body.center_of_buoyancy")})
@@ -251,7 +253,7 @@ def test_batch_last_equals_per_sample_and_vmap():
         rng.normal(size=(18, 5)) * np.array([0.3] * 6 + [1] * 6 + [0.5, 80] * 3)[:, None]
     )
     Vv = jnp.asarray(rng.uniform(-12, 12, size=(3, 5)))
-    from auvjax.vehicle import batch_vehicle
+    from auvjax.fields import batch_vehicle
 
     cds = jnp.array([0.8, 1.0, 1.07, 1.2, 1.5])
     bv = batch_vehicle(V, {"drag.cd[0]": cds})

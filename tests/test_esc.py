@@ -10,7 +10,8 @@ import pytest
 
 from auvjax import esc
 from auvjax import thruster as thr
-from auvjax.vehicle import dump_thrusters, load_thrusters, load_vehicle, set_values
+from auvjax.fields import set_values
+from auvjax.vehicle_file import dump_thrusters, load_thrusters, load_vehicle
 from identification import steady as sd
 
 TRUE = dict(K1=19.0, K2=1400.0, cl_max=0.27, cd_max=0.02, cl_max_reverse=0.21,

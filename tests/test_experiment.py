@@ -20,8 +20,8 @@ from auvjax.cli import main
 from auvjax.design import experiment as ex
 from auvjax.design.planning import predict
 from auvjax.errors import UserError
+from auvjax.fields import get_value, set_values
 from auvjax.scenarios import Scenario, load_scenario
-from auvjax.vehicle import get_value, set_values
 from identification.sensors import load_sensors
 
 FREE = "drag.cd,drag.rotational,thrusters.*.gamma,thrusters.*.dbeta"
@@ -599,7 +599,7 @@ def test_plan_command_refuses_bad_input_before_compute(suite_file, tmp_path, cap
     folder = tmp_path / "plan"
     folder.mkdir()
     veh = folder / "run1.toml"
-    from auvjax.vehicle import builtin_vehicles
+    from auvjax.vehicle_file import builtin_vehicles
     veh.write_bytes(builtin_vehicles()["auviking"].read_bytes())
     before = veh.read_bytes()
     assert main(["plan", str(veh), "--free", "drag.cd", "--sensors", str(suite_file),

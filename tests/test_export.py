@@ -126,7 +126,7 @@ def test_import_refuses_an_unknown_format_and_its_input(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def fitted_file(tmp_path_factory):
     """A vehicle file as ``auvjax fit --out`` writes one (fitted values, commented)."""
-    from auvjax.vehicle import save_vehicle
+    from auvjax.vehicle_file import save_vehicle
 
     v = auvjax.set_values(auvjax.load_vehicle("auviking"),
                           {"drag.cd[0]": 1.21, "drag.rotational[1]": 2.2,

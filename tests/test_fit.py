@@ -19,9 +19,9 @@ from conftest import BENCH_FREE, perturbed
 
 from auvjax import load_vehicle, simulate
 from auvjax.cli import main
+from auvjax.fields import get_value
 from auvjax.logfile import write_log
 from auvjax.scenarios import Scenario
-from auvjax.vehicle import get_value
 from identification import Settings, fit, read_log, synthetic, truth_comparison
 
 DT_FREE = 5e-3
@@ -242,7 +242,7 @@ def test_bench_from_fifty_percent_off_and_bfgs_agrees(bench_fit, auviking):
 def test_fit_cli_writes_report_vehicle_and_figures(tmp_path, bench_log, monkeypatch, bench_truth):
     monkeypatch.setenv("AUVJAX_CACHE_DIR", "")
     truth_path = tmp_path / "truth.toml"
-    from auvjax.vehicle import save_vehicle
+    from auvjax.vehicle_file import save_vehicle
 
     save_vehicle(bench_truth, truth_path)
     out, rep, fig = tmp_path / "fitted.toml", tmp_path / "fit.json", tmp_path / "fit.png"

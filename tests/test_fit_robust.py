@@ -39,8 +39,9 @@ def _runs():
 
 
 def _write(folder, suite):
+    from auvjax.fields import expand_paths, get_value, set_values
     from auvjax.logfile import write_log
-    from auvjax.vehicle import expand_paths, get_value, load_vehicle, set_values
+    from auvjax.vehicle_file import load_vehicle
 
     truth = set_values(load_vehicle("auviking"), TRUTH)
     # the start: the file's values for the freed coefficients, the truth for the rest
@@ -119,7 +120,7 @@ def test_gyros_and_currents_without_dvl_or_tachometers(gyro_current_logs):
 def test_misfit_is_reported_per_log_and_channel(no_gyro_fit):
     """A wrong, fixed coefficient (the sway drag 2x off) leaves residuals the noise cannot
     explain: the report names the log and channel instead of raising the noise to match."""
-    from auvjax.vehicle import set_values
+    from auvjax.fields import set_values
 
     result0, truth, logs = no_gyro_fit
     wrong = set_values(result0.start_vehicle, {"drag.rotational[0]": 0.05,
@@ -140,7 +141,7 @@ def test_unconverged_fit_is_loud(no_gyro_logs, tmp_path, capsys):
     import json
 
     from auvjax.cli import main
-    from auvjax.vehicle import save_vehicle
+    from auvjax.vehicle_file import save_vehicle
 
     vehicle, truth, paths = no_gyro_logs
     out, rep = tmp_path / "fitted.toml", tmp_path / "fit.json"
@@ -182,8 +183,9 @@ PAIR = {"thrusters.port.dbeta": 0.8, "thrusters.starboard.dbeta": 1.2}
 def dbeta_pair_fit(tmp_path_factory):
     """A zigzag logged by position, AHRS and gyros only (no thruster feedback): its yaw pins the
     difference of the two horizontal thrusters' duct coefficients far better than their sum."""
+    from auvjax.fields import set_values
     from auvjax.logfile import write_log
-    from auvjax.vehicle import load_vehicle, set_values
+    from auvjax.vehicle_file import load_vehicle
 
     truth = set_values(load_vehicle("auviking"), PAIR)
     q = sc.nm.prepare(sc.nm.params_from_vehicle(truth))

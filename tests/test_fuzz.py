@@ -33,8 +33,9 @@ import numpy as np
 import pytest
 
 import auvjax.vehicle as vmod
+import auvjax.vehicle_file as vfile
 from auvjax.cli import main
-from auvjax.vehicle import dump_vehicle, load_vehicle
+from auvjax.vehicle_file import dump_vehicle, load_vehicle
 
 SEED = 16
 FAST_COUNT = 168
@@ -153,10 +154,10 @@ def good_files() -> dict[str, str]:
 
 def _schema():
     return {
-        None: dict(vmod._TOP_SCHEMA),
-        "body": dict(vmod._BODY_SCHEMA),
-        "drag": dict(vmod._DRAG_SCHEMA),
-        "thrusters": dict(vmod._THRUSTER_SCHEMA),
+        None: vfile.table_schema(vmod.Vehicle),
+        "body": vfile.table_schema(vmod.Body),
+        "drag": vfile.table_schema(vmod.Drag),
+        "thrusters": vfile.table_schema(vmod.Thruster),
     }
 
 

@@ -13,7 +13,8 @@ import pytest
 
 from auvjax import hull, load_vehicle, simulate
 from auvjax.cli import main
-from auvjax.vehicle import VehicleError, load_thrusters
+from auvjax.vehicle import VehicleError
+from auvjax.vehicle_file import load_thrusters
 
 BOX = (0.5969, 0.4445, 0.14605)  # AUViking, 23.5 x 17.5 x 5.75 in
 L, W, H = BOX

@@ -274,7 +274,7 @@ def test_api_inputs_the_python_probe_got_past(auviking):
     index: a missing thruster ran on the last voltage); numpy/JAX scalar times were refused
     as "not a positive number"; a batched vehicle and unequal stage inputs failed deep in JAX."""
     from auvjax import integrate as ig
-    from auvjax.vehicle import batch_vehicle
+    from auvjax.fields import batch_vehicle
 
     x, v2 = jnp.zeros(18), jnp.array([0.0, 12.0])
     with pytest.raises(ValueError, match=r"voltages have shape \(2,\), expected \(3, ...\)"):

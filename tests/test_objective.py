@@ -147,7 +147,7 @@ def test_static_compares_a_vehicle_by_value(auviking):
     """identification.static.Static (how a fit's layout holds its vehicle): equal, with one
     hash, for equal values in other objects; unequal for one changed value or another
     dtype, so JAX's cache compiles anew exactly when the vehicle's constants change."""
-    from auvjax.vehicle import set_values
+    from auvjax.fields import set_values
     from identification.static import Static
 
     a, b = Static(auviking), Static(set_values(auviking, {"drag.cd[0]": 1.07}))

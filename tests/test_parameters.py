@@ -6,7 +6,8 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from auvjax.vehicle import VehicleError, get_value
+from auvjax.fields import get_value
+from auvjax.vehicle import VehicleError
 from identification.parameters import ParameterSpace
 
 

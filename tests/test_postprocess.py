@@ -61,7 +61,7 @@ def test_instrument_channels_at_rest_spinning_and_tilted(auviking):
     """At rest, level: az = -g, ax = ay = 0; spinning at w about z, an accelerometer 0.1 m
     ahead of the CG reads the centripetal -0.1 w^2 in x; an IMU yawed 90 deg reads the body's
     roll rate as -q; a pressure sensor 0.15 m aft reads z + 0.15 sin(theta) nose up."""
-    from auvjax.vehicle import expand_paths, set_values
+    from auvjax.fields import expand_paths, set_values
 
     g = float(auviking.g)
     v = set_values(auviking, {p: 0.0 for p in expand_paths(auviking, "drag.cd,drag.rotational,"

@@ -23,7 +23,8 @@ from auvjax.cli import main
 from auvjax.design import sweep as sw
 from auvjax.errors import UserError
 from auvjax.io import OutputError, atomic_write_text
-from auvjax.vehicle import VehicleError, check_vehicle, dump_vehicle, load_vehicle
+from auvjax.vehicle import VehicleError
+from auvjax.vehicle_file import check_vehicle, dump_vehicle, load_vehicle
 
 SHORT = ["--duration", "0.05"]
 
@@ -131,7 +132,7 @@ def test_check_vehicle_is_the_file_rules(auviking):
 
 
 def test_save_vehicle_never_writes_a_vehicle_load_would_refuse(auviking, tmp_path):
-    from auvjax.vehicle import save_vehicle
+    from auvjax.vehicle_file import save_vehicle
 
     path = tmp_path / "v.toml"
     with pytest.raises(VehicleError, match=r"v\.toml \(not written\): drag\.rotational"):

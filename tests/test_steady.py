@@ -15,7 +15,7 @@ import pytest
 
 from auvjax import thruster as thr
 from auvjax.stand import BenchInputs, simulate_bench
-from auvjax.vehicle import load_thrusters, load_vehicle
+from auvjax.vehicle_file import load_thrusters, load_vehicle
 from identification import steady as sd
 
 T200 = sorted(glob.glob(str(Path(__file__).resolve().parents[2] / "shared/data/t200/*.csv")))

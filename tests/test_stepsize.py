@@ -18,10 +18,10 @@ import pytest
 from auvjax import integrate, stepsize
 from auvjax import state as st
 from auvjax.errors import UserError
+from auvjax.fields import set_values
 from auvjax.inputs import VoltageProfile
 from auvjax.integrate import ARK_AE, ARK_AI, ARK_B, ARK_C, simulate
 from auvjax.scenarios import BUILTIN
-from auvjax.vehicle import set_values
 
 
 def _order_conditions(A, b, c):

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from auvjax import thruster as thr
-from auvjax.vehicle import load_vehicle, set_values
+from auvjax.fields import set_values
+from auvjax.vehicle_file import load_vehicle
 
 V = load_vehicle("auviking")
 TH = V.thrusters[0]

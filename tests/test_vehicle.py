@@ -7,19 +7,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from auvjax.vehicle import (
-    VehicleError,
+from auvjax.fields import (
     batch_vehicle,
     batched_field,
     check_values,
-    dump_vehicle,
     expand_paths,
     get_value,
-    load_vehicle,
-    parse_vehicle,
     scalar_paths,
     set_values,
 )
+from auvjax.vehicle import VehicleError
+from auvjax.vehicle_file import dump_vehicle, load_vehicle, parse_vehicle
 
 SHIPPED = load_vehicle("auviking")
 GOOD_TEXT = dump_vehicle(SHIPPED)

@@ -15,14 +15,9 @@ import sys
 from collections.abc import Sequence
 
 from auvjax.errors import UserError
-from auvjax.vehicle import (
-    Vehicle,
-    VehicleError,
-    check_values,
-    expand_paths,
-    load_vehicle,
-    set_values,
-)
+from auvjax.fields import check_values, expand_paths, set_values
+from auvjax.vehicle import Vehicle, VehicleError
+from auvjax.vehicle_file import load_vehicle
 
 __all__ = [
     "add_vehicle_argument",
@@ -207,7 +202,7 @@ def bias_channels(text: str) -> tuple:
 
 def load_vehicle_with_overrides(name: str, overrides: Sequence[str] = ()) -> Vehicle:
     """The vehicle file (or builtin) with ``--set`` applied, checked by the same rules as the
-    file (:func:`auvjax.vehicle.check_values`: signs, finite values, a positive definite
+    file (:func:`auvjax.fields.check_values`: signs, finite values, a positive definite
     inertia, non-zero thruster directions)."""
     vehicle = load_vehicle(name)
     if overrides:

@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from auvjax.errors import UserError
     from auvjax.io import atomic_write_text
     from auvjax.studies import calibration
-    from auvjax.vehicle import load_vehicle, save_vehicle
+    from auvjax.vehicle_file import load_vehicle, save_vehicle
 
     t_start = time.perf_counter()
     say = (lambda s: None) if args.quiet else print

@@ -171,7 +171,7 @@ def _command_line(args: argparse.Namespace) -> str:
 def run(args: argparse.Namespace) -> int:
     from auvjax.hull import HullError
     from auvjax.io import atomic_write_text
-    from auvjax.vehicle import dump_vehicle, load_thrusters, parse_vehicle
+    from auvjax.vehicle_file import dump_vehicle, load_thrusters, parse_vehicle
 
     if args.cd is not None and len(args.cd) not in (1, 3):
         raise HullError(f"--cd: expected 1 or 3 numbers, got {len(args.cd)}")

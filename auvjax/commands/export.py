@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     vehicle = arguments.load_vehicle_with_overrides(args.vehicle, args.set)
     report_path = args.report or default_report(args.out)
     outputs.check_outputs([("--out", args.out), ("--report", report_path)],
-                         inputs=[("the vehicle file", outputs.vehicle_input(args.vehicle))])
+                          inputs=[("the vehicle file", outputs.vehicle_input(args.vehicle))])
     ff, eq = fossen.fossen_form(vehicle, origin=args.origin, supply=args.supply, ranges=ranges)
     header = (f"auvjax {__version__}: auvjax export of {args.vehicle} ({fmt} format); SI units; "
               f"{fossen.REFERENCE}")

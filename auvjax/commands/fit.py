@@ -255,7 +255,7 @@ def run(args: argparse.Namespace) -> int:
     opts = parse_options(args)
 
     from auvjax.logfile import log_warnings
-    from auvjax.vehicle import load_vehicle
+    from auvjax.vehicle_file import load_vehicle
     from identification import read_log
     from identification.objective import expand_state_names
     from identification.parameters import ParameterSpace
@@ -448,7 +448,7 @@ def check_distinct_logs(paths) -> None:
 def check_truth(name, truth, space) -> None:
     """Every fitted path exists in the --truth vehicle (else the comparison would fail after
     the fit, with some outputs written)."""
-    from auvjax.vehicle import get_value
+    from auvjax.fields import get_value
 
     if truth is None:
         return
@@ -464,7 +464,8 @@ def write_outputs(args: argparse.Namespace, result, truth) -> list[str]:
     from identification.report import save_fitted_vehicle, write_report
 
     if args.out:  # never write a vehicle file that loading it would refuse
-        from auvjax.vehicle import VehicleError, check_vehicle
+        from auvjax.vehicle import VehicleError
+        from auvjax.vehicle_file import check_vehicle
 
         try:
             check_vehicle(result.vehicle, "fitted vehicle")
@@ -531,7 +532,8 @@ def check_start(vehicle, space, start) -> None:
     """--start values: free parameters, inside their transform's domain and bounds, and
     within the vehicle-file rules (drag.cd >= 0, ...)."""
     from auvjax.errors import UserError
-    from auvjax.vehicle import VehicleError, check_values
+    from auvjax.fields import check_values
+    from auvjax.vehicle import VehicleError
 
     params = {p.name: p for p in space.params}
     for name, value in start.items():

@@ -43,7 +43,7 @@ def register(sub) -> None:
 def _template(path: str | None):
     from importlib import resources
 
-    from auvjax.vehicle import load_thrusters
+    from auvjax.vehicle_file import load_thrusters
 
     if path:
         return load_thrusters(path)[0], path
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     from auvjax.errors import UserError
     from auvjax.export import fossen, importer
     from auvjax.io import atomic_write_text
-    from auvjax.vehicle import dump_vehicle, parse_vehicle
+    from auvjax.vehicle_file import dump_vehicle, parse_vehicle
 
     if str(args.format).strip().lower() != "fossen":
         raise UserError(f"--format: unknown format {args.format!r} (import-vehicle reads fossen)")
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     if args.box is not None and not all(x > 0 for x in args.box):
         raise UserError(f"--box: every size must be > 0, got {args.box}")
     outputs.check_outputs([("--out", args.out)],
-                         inputs=[("the parameter set", args.file),
+                          inputs=[("the parameter set", args.file),
                                  ("the --thrusters file", args.thrusters)])
     ff = fossen.load_fossen(args.file)
     template, source = _template(args.thrusters)

@@ -52,7 +52,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvjax.vehicle import load_vehicle, save_vehicle
+    from auvjax.vehicle_file import load_vehicle, save_vehicle
     from identification import synthetic
     from identification.sensors import load_sensors
 
@@ -143,8 +143,8 @@ def check_outputs_and_cost(args: argparse.Namespace, truth, names: list[str],
     files = [out / "truth.toml", *(out / f"{n}.csv" for n in names)]
     files += [out / f"bench-{truth.thrusters[k].name}.csv" for k in bench]
     outputs.check_outputs([("--out-dir", f) for f in files],
-                         inputs=[("the vehicle file", outputs.vehicle_input(args.vehicle))],
-                         lock=False)  # (inside the locked folder)
+                          inputs=[("the vehicle file", outputs.vehicle_input(args.vehicle))],
+                          lock=False)  # (inside the locked folder)
     runs = [(f"--scenarios {n}", synthetic.SCENARIOS[n].duration) for n in names]
     runs += [(f"--bench-duration {args.bench_duration:g}", args.bench_duration)] * len(bench)
     for what, duration in runs:

@@ -162,7 +162,7 @@ def step_and_sizes(args, scenario, vehicle, n_variables: int, counts):
     step and again at the chosen one."""
     budget.check_run(args, scenario, vehicle, tangents=n_variables, repeats=3 * args.maxiter)
     scenario, _ = arguments.choose_step(args, scenario, vehicle, "rk4",
-                                     quiet=getattr(args, "quiet", False))
+                                        quiet=getattr(args, "quiet", False))
     # One objective and gradient (one tangent per variable) per BFGS evaluation, ~3 per
     # iteration; the grid is a sweep of its points.
     budget.check_run(args, scenario, vehicle, tangents=n_variables, repeats=3 * args.maxiter)
@@ -200,7 +200,7 @@ def grid_counts(text: str | None, n_variables: int) -> list[int] | None:
 
 def write_design_vehicle(res, out, scenario, name: str) -> None:
     """The optimised vehicle file, each changed field commented with its design value."""
-    from auvjax.vehicle import save_vehicle
+    from auvjax.vehicle_file import save_vehicle
 
     notes: dict[str, list[str]] = {}
     for v, x in zip(res.variables, res.values, strict=True):

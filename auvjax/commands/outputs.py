@@ -17,7 +17,7 @@ from pathlib import Path
 
 from auvjax.errors import UserError
 from auvjax.io import lock_output
-from auvjax.vehicle import builtin_vehicles
+from auvjax.vehicle_file import builtin_vehicles
 
 __all__ = [
     "vehicle_input",

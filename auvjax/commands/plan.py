@@ -167,7 +167,7 @@ def _evaluate(args) -> int:
     runs = _runs(vehicle, args.evaluate)
     ParameterSpace(vehicle, args.free, tie=args.tie or None)  # --free checked before compute
     outputs.check_outputs([("--report", args.report)],
-                         inputs=[("the vehicle file", outputs.vehicle_input(args.vehicle))])
+                          inputs=[("the vehicle file", outputs.vehicle_input(args.vehicle))])
     xla.enable_compilation_cache()
     pr = predict(vehicle, runs, args.free, suite, tie=args.tie or None,
                  rse_threshold=args.rse_threshold, corr_threshold=args.corr_threshold)
@@ -281,7 +281,7 @@ def _predictions(args, vehicle, em, runs, standard, spread: float, say):
     import numpy as np
 
     from auvjax.design.planning import predict
-    from auvjax.vehicle import set_values
+    from auvjax.fields import set_values
 
     def at(veh, scenarios):
         return predict(veh, scenarios, args.free, em.suite, tie=args.tie or None,

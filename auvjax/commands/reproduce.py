@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from auvjax.io import atomic_write_text
     from auvjax.plotting import plot_run
     from auvjax.studies import reproduction, reproduction_plots
-    from auvjax.vehicle import load_vehicle
+    from auvjax.vehicle_file import load_vehicle
 
     t_start = time.perf_counter()
     say = (lambda s: None) if args.quiet else print

@@ -250,8 +250,8 @@ def run(args: argparse.Namespace) -> int:
     xla.enable_compilation_cache()
     ahead = compile_ahead(args, scenario, vehicle, variants, metrics)
     scenario, choice = arguments.choose_step(args, scenario, vehicle, "rk4",
-                                          variants=representatives(vehicle, variants),
-                                          quiet=args.quiet)
+                                             variants=representatives(vehicle, variants),
+                                             quiet=args.quiet)
     if choice is not None:  # the size again, at the chosen step
         check_sweep_size(args, scenario, vehicle, len(variants), len(variants.columns),
                          "--vary" if args.vary else f"--variants {args.variants}")

@@ -101,14 +101,14 @@ def run_fit(args: argparse.Namespace) -> int:
 
     from auvjax.errors import UserError
     from auvjax.io import atomic_write_text
-    from auvjax.vehicle import THRUSTER_NAME, dump_thrusters
+    from auvjax.vehicle_file import THRUSTER_NAME, dump_thrusters
     from identification import steady as sd
 
     if not THRUSTER_NAME.fullmatch(args.name):
         raise UserError(f"--name {args.name!r}: a thruster's name is letters, digits, '_' or '-' "
                         "(starting with a letter or '_')")
     outputs.check_outputs([("--out", args.out), ("--report", args.report),
-                          ("--plot", args.plot, "plot")],
+                           ("--plot", args.plot, "plot")],
                          [("bench sheet", f) for f in args.files])
     if args.out and args.model == "yoerger":
         raise UserError("--out: the yoerger model is not a Healey thruster, it has no "
@@ -191,7 +191,7 @@ def _is_vehicle(path: str) -> bool:
     import tomllib
 
     from auvjax.io import read_input
-    from auvjax.vehicle import builtin_vehicles
+    from auvjax.vehicle_file import builtin_vehicles
 
     if path.lower() in builtin_vehicles():
         return True
@@ -206,11 +206,12 @@ def run_predict(args: argparse.Namespace) -> int:
 
     from auvjax.errors import UserError
     from auvjax.io import atomic_write_text
-    from auvjax.vehicle import VehicleError, load_thrusters, load_vehicle
+    from auvjax.vehicle import VehicleError
+    from auvjax.vehicle_file import load_thrusters, load_vehicle
     from identification import steady as sd
 
     outputs.check_outputs([("--out", args.out)],
-                         [("thrusters file", args.thrusters), ("bench sheet", args.file)])
+                          [("thrusters file", args.thrusters), ("bench sheet", args.file)])
     try:
         thrusters = load_thrusters(args.thrusters)
         rho = 1000.0

@@ -44,10 +44,11 @@ from auvjax.design.variants import (
     parse_range,
 )
 from auvjax.errors import UserError
+from auvjax.fields import check_values, get_value, set_values
 from auvjax.integrate import OK, THETA_LIMIT_DEG, Trajectory, prepare_scenario, rollout
 from auvjax.metrics import motor_currents
 from auvjax.scenarios import Scenario
-from auvjax.vehicle import Vehicle, VehicleError, check_values, get_value, set_values
+from auvjax.vehicle import Vehicle, VehicleError
 
 __all__ = [
     "DesignError",

@@ -43,7 +43,8 @@ from auvjax.integrate import (
 )
 from auvjax.io import OutputError, atomic_write_text, one_line, read_header, read_input
 from auvjax.scenarios import Scenario
-from auvjax.vehicle import Vehicle, dump_vehicle
+from auvjax.vehicle import Vehicle
+from auvjax.vehicle_file import dump_vehicle
 
 __all__ = [
     "FIXED_COLUMNS",

@@ -24,15 +24,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax.errors import UserError
+from auvjax.fields import batch_vehicle, check_values, expand_paths, set_values
 from auvjax.io import read_input
-from auvjax.vehicle import (
-    Vehicle,
-    VehicleError,
-    batch_vehicle,
-    check_values,
-    expand_paths,
-    set_values,
-)
+from auvjax.vehicle import Vehicle, VehicleError
 
 __all__ = [
     "SweepError",

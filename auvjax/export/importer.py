@@ -33,7 +33,8 @@ import numpy as np
 
 from auvjax.errors import UserError
 from auvjax.export.fossen import FossenForm, skew, transform
-from auvjax.vehicle import Body, Drag, Thruster, Vehicle, check_vehicle
+from auvjax.vehicle import Body, Drag, Thruster, Vehicle
+from auvjax.vehicle_file import check_vehicle
 
 __all__ = ["VehicleImportError", "vehicle_from_fossen", "has_linear_damping", "FOLD_SPEED"]
 

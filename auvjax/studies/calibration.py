@@ -42,9 +42,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from auvjax.fields import expand_paths, get_value
 from auvjax.scenarios import BUILTIN as SCENARIOS
 from auvjax.thruster import motor_constants
-from auvjax.vehicle import Vehicle, expand_paths, get_value
+from auvjax.vehicle import Vehicle
 from identification.features import (
     FeatureFitResult,
     Run,

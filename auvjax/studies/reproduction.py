@@ -25,11 +25,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax import thruster as thr
+from auvjax.fields import set_values
 from auvjax.integrate import simulate
 from auvjax.postprocess import outputs, summary
 from auvjax.scenarios import BUILTIN as SCENARIOS
 from auvjax.studies.calibration import CP_1IN, CP_2IN, SOURCE, TARGETS, motor_figures
-from auvjax.vehicle import Vehicle, load_vehicle, set_values
+from auvjax.vehicle import Vehicle
+from auvjax.vehicle_file import load_vehicle
 
 __all__ = [
     "CASES",
