@@ -14,6 +14,7 @@ import math
 import sys
 from collections.abc import Sequence
 
+from auvjax.commands import budget
 from auvjax.errors import UserError
 from auvjax.fields import check_values, expand_paths, set_values
 from auvjax.vehicle import Vehicle, VehicleError
@@ -38,6 +39,11 @@ __all__ = [
     "scenario_with_overrides",
     "scenario_source",
     "choose_step",
+    "check_run",
+    "scenario_parser",
+    "add_run_arguments",
+    "add_point_argument",
+    "add_format_and_out",
     "warn",
     "VOLTAGE_WARNING_V",
     "CURRENT_WARNING_A",
@@ -123,6 +129,40 @@ def add_time_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--output-dt", type=positive, help="override the output interval [s] (default 0.01)"
     )
+
+
+def scenario_parser(sub, name: str, help_text: str,
+                    scenario_help: str = "builtin dive | surge | turn, or a scenario TOML file "
+                    "(default: surge)") -> argparse.ArgumentParser:
+    """The parser of a command that runs a scenario on a vehicle: VEHICLE (default auviking)
+    and ``--scenario`` (default surge)."""
+    p = sub.add_parser(name, help=help_text, description=help_text + ".")
+    add_vehicle_argument(p, optional=True)
+    p.add_argument("--scenario", default="surge", help=scenario_help)
+    return p
+
+
+def add_run_arguments(p: argparse.ArgumentParser, float32: bool = False) -> None:
+    """What every simulating command takes: the times, ``--set``, optionally ``--float32``,
+    and ``--yes``."""
+    add_time_arguments(p)
+    add_set_argument(p)
+    if float32:
+        p.add_argument("--float32", action="store_true",
+                       help="integrate in float32 (default float64)")
+    budget.add_yes_argument(p)
+
+
+def add_point_argument(p: argparse.ArgumentParser, flag: str, help_text: str,
+                       names: tuple[str, str, str] = ("X", "Y", "Z")) -> None:
+    """An option of three numbers (a point, or a box's L W H)."""
+    p.add_argument(flag, nargs=3, type=float, metavar=names, help=help_text)
+
+
+def add_format_and_out(p: argparse.ArgumentParser, formats: str, out_help: str) -> None:
+    """The required ``--format`` and ``--out FILE`` of a converting command."""
+    p.add_argument("--format", required=True, help=formats)
+    p.add_argument("--out", required=True, metavar="FILE", help=out_help)
 
 
 def add_set_argument(p: argparse.ArgumentParser) -> None:
@@ -292,3 +332,20 @@ def choose_step(args: argparse.Namespace, scenario, vehicle: Vehicle, method: st
     return dataclasses.replace(scenario, dt=choice.dt, method=method, dt_given=True), choice
 
 
+def check_run(
+    args: argparse.Namespace, scenario, vehicle: Vehicle, tangents: int = 0, repeats: int = 1
+) -> int:
+    """:func:`auvjax.commands.budget.check_cost` of one run of the scenario (``repeats`` times,
+    with ``tangents`` forward-mode directions: an optimiser's gradients); returns the number of
+    RK4 steps."""
+    k, n_out = scenario.check_times(scenario_source(args))
+    steps = k * n_out
+    seconds, nbytes = budget.run_cost(steps, n_out, vehicle.n_thrusters, tangents)
+    budget.check_cost(
+        f"{scenario_source(args)}: {steps:,} RK4 steps ({scenario.duration:g} s at "
+        f"dt = {scenario.dt:g} s)" + (f", {repeats} times" if repeats > 1 else ""),
+        seconds * repeats,
+        nbytes,
+        getattr(args, "yes", False),
+    )
+    return steps

@@ -11,14 +11,11 @@ import argparse
 import os
 
 from auvjax import state as st
-from auvjax.commands.arguments import scenario_source
 from auvjax.errors import UserError
-from auvjax.vehicle import Vehicle
 
 __all__ = [
     "add_yes_argument",
     "check_cost",
-    "check_run",
     "run_cost",
     "sweep_cost",
     "physical_memory",
@@ -100,24 +97,6 @@ def sweep_cost(
     nbytes = n_variants * per_variant + chunk + steps * 8 * (6 + 6 * n_thrusters)
     per = VARIANT_STEP_S if platform == "cpu" else ACCELERATOR_VARIANT_STEP_S
     return n_variants * steps * per / max(n_devices, 1), float(nbytes)
-
-
-def check_run(
-    args: argparse.Namespace, scenario, vehicle: Vehicle, tangents: int = 0, repeats: int = 1
-) -> int:
-    """:func:`check_cost` of one run of the scenario (``repeats`` times, with ``tangents``
-    forward-mode directions: an optimiser's gradients); returns the number of RK4 steps."""
-    k, n_out = scenario.check_times(scenario_source(args))
-    steps = k * n_out
-    seconds, nbytes = run_cost(steps, n_out, vehicle.n_thrusters, tangents)
-    check_cost(
-        f"{scenario_source(args)}: {steps:,} RK4 steps ({scenario.duration:g} s at "
-        f"dt = {scenario.dt:g} s)" + (f", {repeats} times" if repeats > 1 else ""),
-        seconds * repeats,
-        nbytes,
-        getattr(args, "yes", False),
-    )
-    return steps
 
 
 def check_cost(what: str, seconds: float, nbytes: float, yes: bool = False) -> None:

@@ -109,20 +109,10 @@ def _add_coefficient_arguments(p: argparse.ArgumentParser) -> None:
 
 def _add_body_arguments(p: argparse.ArgumentParser) -> None:
     """Measured rigid-body values that replace the box's estimates."""
-    p.add_argument(
-        "--cg",
-        nargs=3,
-        type=float,
-        metavar=("X", "Y", "Z"),
-        help="measured CG, box coordinates [m] (default: the box centre)",
-    )
-    p.add_argument(
-        "--cb",
-        nargs=3,
-        type=float,
-        metavar=("X", "Y", "Z"),
-        help="centre of buoyancy, box coordinates [m] (default 0 0 -0.02)",
-    )
+    arguments.add_point_argument(
+        p, "--cg", "measured CG, box coordinates [m] (default: the box centre)")
+    arguments.add_point_argument(
+        p, "--cb", "centre of buoyancy, box coordinates [m] (default 0 0 -0.02)")
     p.add_argument(
         "--inertia",
         nargs="+",

@@ -32,14 +32,12 @@ example: auvjax export auviking --format fossen --out auviking.json
 def register(sub) -> None:
     p = arguments.command_parser(sub, "export", HELP, _EPILOG)
     arguments.add_vehicle_argument(p)
-    p.add_argument("--format", required=True, help="fossen | gazebo | stonefish")
-    p.add_argument("--out", required=True, metavar="FILE", help="the file to write")
+    arguments.add_format_and_out(p, "fossen | gazebo | stonefish", "the file to write")
     p.add_argument("--report", metavar="FILE",
                    help="the report (JSON) of what the export keeps and loses "
                    "(default: FILE with the suffix .report.json)")
-    p.add_argument("--origin", nargs=3, type=float, metavar=("X", "Y", "Z"),
-                   help="the point the matrices are about, from the CG in body axes [m] "
-                   "(default: the CG)")
+    arguments.add_point_argument(p, "--origin", "the point the matrices are about, from the CG "
+                                 "in body axes [m] (default: the CG)")
     p.add_argument("--supply", type=float, metavar="V",
                    help="supply voltage of the thrust curves [V] (default: the vehicle file's "
                    "supply, else 16 V for ESC thrusters, 12 V for voltage-driven ones)")

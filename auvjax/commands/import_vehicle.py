@@ -26,13 +26,12 @@ example: auvjax import-vehicle docs/bluerov2/von_benzon_2022.json --format fosse
 def register(sub) -> None:
     p = arguments.command_parser(sub, "import-vehicle", HELP, _EPILOG)
     p.add_argument("file", metavar="FILE", help="the parameter set (JSON)")
-    p.add_argument("--format", required=True, help="fossen (the only input format)")
-    p.add_argument("--out", required=True, metavar="FILE", help="vehicle TOML to write")
+    arguments.add_format_and_out(p, "fossen (the only input format)", "vehicle TOML to write")
     p.add_argument("--thrusters", metavar="FILE",
                    help="the thruster every thruster copies: a [[thrusters]] file (its first "
                    "table; default the shipped T200)")
-    p.add_argument("--box", nargs=3, type=float, metavar=("L", "W", "H"),
-                   help="hull box [m] (default: the set's dimensions)")
+    arguments.add_point_argument(p, "--box", "hull box [m] (default: the set's dimensions)",
+                                 names=("L", "W", "H"))
     p.add_argument("--fold-speed", type=float, default=1.0, metavar="U",
                    help="range 0..U [m/s] of the least-squares fold of linear damping into "
                    "quadratic, where this auvjax has no linear damping (default 1)")

@@ -14,7 +14,7 @@ import math
 import time
 
 from auvjax import xla
-from auvjax.commands import arguments, budget, outputs
+from auvjax.commands import arguments, outputs
 
 HELP = "choose vehicle fields within bounds that minimise an objective of a manoeuvre (BFGS)"
 
@@ -23,13 +23,7 @@ def register(sub) -> None:
     from auvjax.design.gradient import TERMS
 
     terms = "; ".join(f"{k} [{u}]: {d}" for k, (u, d) in TERMS.items())
-    p = sub.add_parser("optimize", help=HELP, description=HELP + ".")
-    arguments.add_vehicle_argument(p, optional=True)
-    p.add_argument(
-        "--scenario",
-        default="surge",
-        help="builtin dive | surge | turn, or a scenario TOML file (default: surge)",
-    )
+    p = arguments.scenario_parser(sub, "optimize", HELP)
     p.add_argument(
         "--design",
         action="append",
@@ -76,15 +70,13 @@ def register(sub) -> None:
         metavar="N",
         help="JAX devices for --grid; on CPU the number of host devices (default: cores)",
     )
-    arguments.add_time_arguments(p)
-    arguments.add_set_argument(p)
-    budget.add_yes_argument(p)
+    arguments.add_run_arguments(p)
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from auvjax.commands.sweep import load_function, setup_jax
+    from auvjax.commands.sweep import setup_jax
 
     setup_jax(args)
 
@@ -95,24 +87,10 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     vehicle = arguments.load_vehicle_with_overrides(args.vehicle, args.set).astype(jnp.float64)
     scenario = arguments.scenario_with_overrides(args, vehicle)
-    outputs.check_outputs(
-        [("--out", args.out), ("--plot", args.plot, "plot")],
-        inputs=[
-            ("the vehicle file", outputs.vehicle_input(args.vehicle)),
-            ("the scenario file", outputs.scenario_input(args.scenario)),
-            *(("an --objective-fn file", f.rpartition(":")[0]) for f in args.objective_fn),
-        ],
-    )
+    outputs.check_run_outputs(
+        args, *(("an --objective-fn file", f.rpartition(":")[0]) for f in args.objective_fn))
     variables = ds.parse_design(vehicle, args.design)
-    if not args.objective and not args.objective_fn:
-        raise ds.DesignError("give --objective TERM[=WEIGHT] (repeatable) or --objective-fn")
-    weights = ds.parse_objective(args.objective)
-    extra = [load_function(f, "--objective-fn") for f in args.objective_fn]
-    fn = ds.objective(weights, extra)
-    if args.maxiter < 1:
-        raise ds.DesignError(f"--maxiter must be >= 1, got {args.maxiter}")
-    if not args.gtol > 0:
-        raise ds.DesignError(f"--gtol must be > 0, got {args.gtol}")
+    fn = objective_and_limits(args)
     counts = grid_counts(args.grid, len(variables))
     xla.enable_compilation_cache()
     scenario = step_and_sizes(args, scenario, vehicle, len(variables), counts)
@@ -150,22 +128,38 @@ def run(args: argparse.Namespace) -> int:
         )
     if not args.quiet:
         print(design_summary(res, grid, fn.__name__, time.perf_counter() - t_start))
-        for what in ("out", "plot"):
-            if getattr(args, what):
-                print(f"wrote {getattr(args, what)}")
+        outputs.print_written(args, "out", "plot")
     return 0
+
+
+def objective_and_limits(args: argparse.Namespace):
+    """The objective of ``--objective`` and ``--objective-fn``, after checking them and the
+    optimiser's limits (``--maxiter``, ``--gtol``)."""
+    from auvjax.commands.sweep import load_function
+    from auvjax.design import gradient as ds
+
+    if not args.objective and not args.objective_fn:
+        raise ds.DesignError("give --objective TERM[=WEIGHT] (repeatable) or --objective-fn")
+    weights = ds.parse_objective(args.objective)
+    extra = [load_function(f, "--objective-fn") for f in args.objective_fn]
+    fn = ds.objective(weights, extra)
+    if args.maxiter < 1:
+        raise ds.DesignError(f"--maxiter must be >= 1, got {args.maxiter}")
+    if not args.gtol > 0:
+        raise ds.DesignError(f"--gtol must be > 0, got {args.gtol}")
+    return fn
 
 
 def step_and_sizes(args, scenario, vehicle, n_variables: int, counts):
     """The scenario at its step (as given, or the largest RK4 step meeting --tol on the
     starting design), after checking the run's (and the grid's) size at the largest candidate
     step and again at the chosen one."""
-    budget.check_run(args, scenario, vehicle, tangents=n_variables, repeats=3 * args.maxiter)
+    arguments.check_run(args, scenario, vehicle, tangents=n_variables, repeats=3 * args.maxiter)
     scenario, _ = arguments.choose_step(args, scenario, vehicle, "rk4",
                                         quiet=getattr(args, "quiet", False))
     # One objective and gradient (one tangent per variable) per BFGS evaluation, ~3 per
     # iteration; the grid is a sweep of its points.
-    budget.check_run(args, scenario, vehicle, tangents=n_variables, repeats=3 * args.maxiter)
+    arguments.check_run(args, scenario, vehicle, tangents=n_variables, repeats=3 * args.maxiter)
     if counts:
         from auvjax.commands.sweep import check_sweep_size
 

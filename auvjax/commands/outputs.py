@@ -26,6 +26,8 @@ __all__ = [
     "plot_formats",
     "check_outputs",
     "check_output_folder",
+    "check_run_outputs",
+    "print_written",
     "format_summary",
 ]
 
@@ -149,6 +151,27 @@ def check_output_folder(option: str, path: str, lock: bool = True) -> None:
     _check_folder_writable(option, path, _existing_folder(p))
     if lock:
         lock_output(path, option)
+
+
+def check_run_outputs(args, *inputs: tuple[str, str | None], lock: bool = True) -> None:
+    """:func:`check_outputs` of the ``--out`` and ``--plot`` of a command that runs a scenario
+    on a vehicle: neither may be the vehicle file, the scenario file or one of ``inputs``."""
+    check_outputs(
+        [("--out", args.out), ("--plot", args.plot, "plot")],
+        inputs=[
+            ("the vehicle file", vehicle_input(args.vehicle)),
+            ("the scenario file", scenario_input(args.scenario)),
+            *inputs,
+        ],
+        lock=lock,
+    )
+
+
+def print_written(args, *options: str) -> None:
+    """``wrote FILE`` for each of ``options`` (``args`` attributes) that names a file."""
+    for what in options:
+        if getattr(args, what):
+            print(f"wrote {getattr(args, what)}")
 
 
 def _num(x: float, spec: str) -> str:

@@ -7,26 +7,20 @@ import argparse
 import time
 
 from auvjax import xla
-from auvjax.commands import arguments, budget, outputs
+from auvjax.commands import arguments, outputs
 
 HELP = "simulate a manoeuvre, write the log CSV and a summary figure"
 
 
 def register(sub) -> None:
-    p = sub.add_parser("simulate", help=HELP, description=HELP + ".")
-    arguments.add_vehicle_argument(p, optional=True)
-    p.add_argument(
-        "--scenario",
-        default="surge",
-        help="builtin dive | surge | turn (the seed's cases), or a scenario TOML file "
+    p = arguments.scenario_parser(
+        sub, "simulate", HELP,
+        scenario_help="builtin dive | surge | turn (the seed's cases), or a scenario TOML file "
         "(default: surge)",
     )
     p.add_argument("--out", help="log CSV to write (formats.md, mode free)")
     p.add_argument("--plot", help="figure to write (PNG, SVG or PDF)")
-    arguments.add_time_arguments(p)
-    arguments.add_set_argument(p)
-    p.add_argument("--float32", action="store_true", help="integrate in float32 (default float64)")
-    budget.add_yes_argument(p)
+    arguments.add_run_arguments(p, float32=True)
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -59,24 +53,17 @@ def run(args: argparse.Namespace) -> int:
 
     from auvjax import postprocess
     from auvjax.integrate import simulate
-    from auvjax.logfile import log_columns, write_log
 
     t_start = time.perf_counter()
     vehicle = arguments.load_vehicle_with_overrides(args.vehicle, args.set)
     scenario = arguments.scenario_with_overrides(args, vehicle)
-    outputs.check_outputs(
-        [("--out", args.out), ("--plot", args.plot, "plot")],
-        inputs=[
-            ("the vehicle file", outputs.vehicle_input(args.vehicle)),
-            ("the scenario file", outputs.scenario_input(args.scenario)),
-        ],
-    )
+    outputs.check_run_outputs(args)
     dtype = jnp.float32 if args.float32 else jnp.float64
     xla.enable_compilation_cache()
-    budget.check_run(args, scenario, vehicle)  # with --dt auto: at the largest candidate
+    arguments.check_run(args, scenario, vehicle)  # with --dt auto: at the largest candidate
     scenario, choice = arguments.choose_step(args, scenario, vehicle, "imex", quiet=args.quiet)
     if choice is not None:
-        budget.check_run(args, scenario, vehicle)
+        arguments.check_run(args, scenario, vehicle)
     vehicle = vehicle.astype(dtype)
     profile = scenario.profile(vehicle)
     x0 = scenario.initial_state(vehicle, dtype)
@@ -92,8 +79,22 @@ def run(args: argparse.Namespace) -> int:
     t_sim = time.perf_counter() - t0
     out = postprocess.outputs(vehicle, traj)
 
-    n = vehicle.n_thrusters
-    s = postprocess.summary(out, n)
+    s = postprocess.summary(out, vehicle.n_thrusters)
+    warn_peak_currents(s, vehicle)
+    write_outputs(args, out, vehicle, scenario, choice)
+    if not args.quiet:
+        print(f"{vehicle.name}, scenario {scenario.name}: {scenario.duration:g} s at dt = "
+              f"{scenario.dt:g} s ({round(scenario.duration / scenario.dt)} {scenario.method} "
+              "steps)")
+        print(outputs.format_summary(s, vehicle.thruster_names))
+        print(f"simulate: {t_sim:.3f} s (including any compile); command total "
+              f"{time.perf_counter() - t_start:.2f} s after imports")
+        outputs.print_written(args, "out", "plot")
+    return 0
+
+
+def warn_peak_currents(s: dict, vehicle) -> None:
+    """A warning per thruster whose peak motor current is above the warning level."""
     for k, name in enumerate(vehicle.thruster_names, start=1):
         peak = s[f"peak_current{k}"]
         if peak > arguments.CURRENT_WARNING_A:
@@ -101,6 +102,12 @@ def run(args: argparse.Namespace) -> int:
                 f"thruster {name}: peak motor current {peak:.4g} A (more than "
                 f"{arguments.CURRENT_WARNING_A:g} A): check the voltages and motor constants"
             )
+
+
+def write_outputs(args, out, vehicle, scenario, choice) -> None:
+    """The log CSV (``--out``, with the run's metadata) and the figure (``--plot``)."""
+    from auvjax.logfile import log_columns, write_log
+
     if args.out:
         meta = {
             "vehicle": vehicle.name,
@@ -114,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
             meta.update(choice.metadata())
         if args.set:
             meta["overrides"] = " ".join(args.set)
-        write_log(args.out, out, meta, log_columns(n))
+        write_log(args.out, out, meta, log_columns(vehicle.n_thrusters))
     if args.plot:
         from auvjax.plotting import plot_run
 
@@ -122,14 +129,3 @@ def run(args: argparse.Namespace) -> int:
         if args.set:
             title += "  [" + ", ".join(args.set) + "]"
         plot_run(out, args.plot, vehicle.thruster_names, title)
-    if not args.quiet:
-        print(f"{vehicle.name}, scenario {scenario.name}: {scenario.duration:g} s at dt = "
-              f"{scenario.dt:g} s ({round(scenario.duration / scenario.dt)} {scenario.method} "
-              "steps)")
-        print(outputs.format_summary(s, vehicle.thruster_names))
-        print(f"simulate: {t_sim:.3f} s (including any compile); command total "
-              f"{time.perf_counter() - t_start:.2f} s after imports")
-        for what in ("out", "plot"):
-            if getattr(args, what):
-                print(f"wrote {getattr(args, what)}")
-    return 0

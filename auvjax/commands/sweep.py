@@ -23,13 +23,7 @@ HELP = "run many vehicle variants of a manoeuvre as one batched run, one row of 
 
 
 def register(sub) -> None:
-    p = sub.add_parser("sweep", help=HELP, description=HELP + ".")
-    arguments.add_vehicle_argument(p, optional=True)
-    p.add_argument(
-        "--scenario",
-        default="surge",
-        help="builtin dive | surge | turn, or a scenario TOML file (default: surge)",
-    )
+    p = arguments.scenario_parser(sub, "sweep", HELP)
     p.add_argument(
         "--vary",
         action="append",
@@ -65,6 +59,14 @@ def register(sub) -> None:
         help="extra metric fn(traj, vehicle) -> scalar for one variant (jax.numpy), from a "
         "module or a file (NAME=path/to/file.py:fn); repeatable",
     )
+    _add_device_arguments(p)
+    arguments.add_run_arguments(p, float32=True)
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.set_defaults(func=run)
+
+
+def _add_device_arguments(p: argparse.ArgumentParser) -> None:
+    """How the variants are spread: chunk size, devices and jax.distributed processes."""
     p.add_argument(
         "--chunk",
         type=int,
@@ -88,12 +90,6 @@ def register(sub) -> None:
     p.add_argument("--coordinator-timeout", type=float, default=120.0, metavar="S",
                    help="with --coordinator: how long to wait for the coordinator (process 0) "
                    "to answer, and it for the others [s] (default 120)")
-    arguments.add_time_arguments(p)
-    arguments.add_set_argument(p)
-    p.add_argument("--float32", action="store_true", help="integrate in float32 (default float64)")
-    budget.add_yes_argument(p)
-    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
-    p.set_defaults(func=run)
 
 
 def setup_jax(args) -> None:
@@ -203,6 +199,27 @@ def user_metrics(items) -> dict:
     return out
 
 
+def checked_variants(args, scenario, vehicle):
+    """The variants of ``--vary`` or ``--variants``, their number checked against the machine
+    (for ``--vary`` before any array of them is built) and, with ``--plot``, plottable."""
+    from auvjax.design import sweep as sw
+
+    if args.vary:  # the size before any array of variants is built
+        n = sw.count_vary(args.vary)
+        check_sweep_size(args, scenario, vehicle, n, len(args.vary), "--vary")
+    variants = (
+        sw.parse_vary(vehicle, args.vary) if args.vary else sw.read_table(vehicle, args.variants)
+    )
+    if args.variants:
+        what = f"--variants {args.variants}"
+        check_sweep_size(args, scenario, vehicle, len(variants), len(variants.columns), what)
+    if args.plot:
+        from auvjax.design.plots import check_plottable
+
+        check_plottable(variants, "--plot")
+    return variants
+
+
 def run(args: argparse.Namespace) -> int:
     setup_jax(args)
 
@@ -222,29 +239,12 @@ def run(args: argparse.Namespace) -> int:
     vehicle = arguments.load_vehicle_with_overrides(args.vehicle, args.set)
     scenario = arguments.scenario_with_overrides(args, vehicle)
     metric_files = [m.split("=", 1)[-1].rpartition(":")[0] for m in args.metric]
-    outputs.check_outputs(
-        [("--out", args.out), ("--plot", args.plot, "plot")],
-        inputs=[
-            ("the vehicle file", outputs.vehicle_input(args.vehicle)),
-            ("the scenario file", outputs.scenario_input(args.scenario)),
-            ("the --variants table", args.variants),
-            *(("a --metric file", f) for f in metric_files),
-        ],
+    outputs.check_run_outputs(
+        args, ("the --variants table", args.variants),
+        *(("a --metric file", f) for f in metric_files),
         lock=jax.process_index() == 0,  # the process that writes (and its OUT.unfinished)
     )
-    if args.vary:  # the size before any array of variants is built
-        n = sw.count_vary(args.vary)
-        check_sweep_size(args, scenario, vehicle, n, len(args.vary), "--vary")
-    variants = (
-        sw.parse_vary(vehicle, args.vary) if args.vary else sw.read_table(vehicle, args.variants)
-    )
-    if args.variants:
-        what = f"--variants {args.variants}"
-        check_sweep_size(args, scenario, vehicle, len(variants), len(variants.columns), what)
-    if args.plot:
-        from auvjax.design.plots import check_plottable
-
-        check_plottable(variants, "--plot")
+    variants = checked_variants(args, scenario, vehicle)
     metrics = user_metrics(args.metric)
     vehicle = vehicle.astype(jnp.float32 if args.float32 else jnp.float64)
     xla.enable_compilation_cache()
@@ -298,9 +298,7 @@ def show_results(args, res, vehicle, scenario, n_variants: int, t_start: float) 
     warn_peak_current(res)
     if not args.quiet:
         print(summary_text(res, scenario, time.perf_counter() - t_start))
-        for what in ("out", "plot"):
-            if getattr(args, what):
-                print(f"wrote {getattr(args, what)}")
+        outputs.print_written(args, "out", "plot")
 
 
 def compile_ahead(args, scenario, vehicle, variants, metrics):
