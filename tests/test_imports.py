@@ -57,7 +57,7 @@ def test_cli_and_configure_fold_loops_and_the_opt_out_holds_everywhere():
 # and no private name (a leading underscore) of another module.
 LAYERS = {
     0: ("auvjax", "auvjax.errors", "auvjax.xla", "auvjax.state", "auvjax.vehicle",
-        "auvjax.fields", "auvjax.vehicle_file",
+        "auvjax.fields", "auvjax.vehicle_file", "auvjax.textparse",
         "auvjax.kinematics", "auvjax.attitude", "auvjax.thruster", "auvjax.esc", "auvjax.dynamics",
         "auvjax.inputs", "auvjax.timegrid",
         "auvjax.integrate", "auvjax.stepsize", "auvjax.postprocess", "auvjax.io", "auvjax.logfile",

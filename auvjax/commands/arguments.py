@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from auvjax.commands import budget
 from auvjax.errors import UserError
 from auvjax.fields import check_values, expand_paths, set_values
+from auvjax.textparse import NotANumber, NotFinite, assignment, finite_number
 from auvjax.vehicle import Vehicle, VehicleError
 from auvjax.vehicle_file import load_vehicle
 
@@ -32,7 +33,6 @@ __all__ = [
     "add_set_argument",
     "parse_assignments",
     "assignments",
-    "finite_number",
     "bias_channels",
     "load_vehicle_with_overrides",
     "apply_overrides",
@@ -85,11 +85,14 @@ def add_vehicle_argument(p: argparse.ArgumentParser, optional: bool = False) -> 
 
 
 def positive(text: str) -> float:
+    """A positive finite number (an argparse ``type``)."""
     try:
-        value = float(text)
-    except ValueError:
+        value = finite_number(text)
+    except NotANumber:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
+    except NotFinite:
+        value = math.nan
+    if not value > 0:
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
     return value
 
@@ -180,15 +183,13 @@ def parse_assignments(vehicle: Vehicle, items: Sequence[str]) -> dict[str, float
     """``["drag.cd[0]=1.2", "thrusters.*.gamma=0.8"]`` -> {scalar path: value}."""
     out: dict[str, float] = {}
     for item in items:
-        if "=" not in item:
-            raise VehicleError(f"--set {item!r}: expected PATH=VALUE")
-        path, text = item.split("=", 1)
+        path, text = assignment(item, "--set", "PATH=VALUE", VehicleError)
         try:
-            value = float(text)
-        except ValueError:
-            raise VehicleError(f"--set {item!r}: {text!r} is not a number") from None
-        if not math.isfinite(value):
-            raise VehicleError(f"--set {item!r}: value must be finite")
+            value = finite_number(text)
+        except NotANumber as exc:
+            raise VehicleError(f"--set {item!r}: {exc}") from None
+        except NotFinite:
+            raise VehicleError(f"--set {item!r}: value must be finite") from None
         if not path.strip():
             raise VehicleError(f"--set {item!r}: no field before '='")
         try:
@@ -209,25 +210,12 @@ def assignments(items, what: str, parse):
             part = part.strip()
             if not part:
                 continue
-            if "=" not in part:
-                raise UserError(f"--{what} {part!r}: expected NAME=VALUE")
-            key, text = part.split("=", 1)
+            key, text = assignment(part, f"--{what}", "NAME=VALUE", UserError)
             try:
                 out[key.strip()] = parse(text.strip())
             except ValueError as exc:
                 raise UserError(f"--{what} {part!r}: {exc}") from None
     return out
-
-
-def finite_number(text: str) -> float:
-    """A finite float from text (ValueError saying what is wrong otherwise)."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise ValueError(f"{text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise ValueError("must be finite")
-    return v
 
 
 def bias_channels(text: str) -> tuple:

@@ -22,6 +22,7 @@ from auvjax import state as st
 from auvjax import xla
 from auvjax.commands import arguments, budget, fit_arguments, outputs
 from auvjax.errors import UserError
+from auvjax.textparse import finite_number, interval
 
 HELP = "fit vehicle / thruster coefficients to tank and bench logs"
 
@@ -38,11 +39,7 @@ class FittedVehicleError(UserError):
 
 def _bound(text: str):
     """``LO:HI`` with either side optional -> (lo | None, hi | None)."""
-    if ":" not in text:
-        raise ValueError("expected LOWER:UPPER (either side may be empty)")
-    lo, hi = text.split(":", 1)
-    num = arguments.finite_number
-    return (num(lo) if lo.strip() else None, num(hi) if hi.strip() else None)
+    return interval(text, open_ends=True)
 
 
 def register(sub) -> None:
@@ -140,8 +137,8 @@ def parse_options(args: argparse.Namespace) -> _Options:
     return _Options(
         bounds=arguments.assignments(args.bound, "bound", _bound),
         transforms=arguments.assignments(args.transform, "transform", str),
-        noise=arguments.assignments(args.noise, "noise", arguments.finite_number),
-        start=arguments.assignments(args.start, "start", arguments.finite_number),
+        noise=arguments.assignments(args.noise, "noise", finite_number),
+        start=arguments.assignments(args.start, "start", finite_number),
         free_initial=tuple(n.strip() for n in args.free_initial.split(",") if n.strip()),
         bias=arguments.bias_channels(args.bias),
     )

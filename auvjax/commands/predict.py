@@ -16,6 +16,7 @@ import time
 from auvjax import xla
 from auvjax.commands import arguments, outputs
 from auvjax.errors import UserError
+from auvjax.textparse import finite_number
 
 HELP = "predict a log open loop from its inputs and its first seconds, scored per channel"
 
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
                                          or abs(args.time_offset) > 10.0):
         raise UserError(f"--time-offset must be a number of seconds within +-10, got "
                         f"{args.time_offset!r}")
-    noise = arguments.assignments(args.noise, "noise", arguments.finite_number)
+    noise = arguments.assignments(args.noise, "noise", finite_number)
     vehicle = arguments.load_vehicle_with_overrides(args.vehicle, args.set)
     bias = default_bias(vehicle) if args.bias.strip() == "auto" else arguments.bias_channels(
         args.bias)

@@ -18,6 +18,7 @@ from pathlib import Path
 from auvjax import xla
 from auvjax.commands import arguments, budget, outputs
 from auvjax.errors import UserError
+from auvjax.textparse import assignment
 
 HELP = "run many vehicle variants of a manoeuvre as one batched run, one row of metrics each"
 
@@ -190,8 +191,8 @@ def user_metrics(items) -> dict:
 
     out = {}
     for item in items:
-        name, sep, ref = item.partition("=")
-        if not sep or not name.strip():
+        name, ref = assignment(item, "--metric", "NAME=MODULE:FUNCTION", SweepError)
+        if not name.strip():
             raise SweepError(f"--metric {item!r}: expected NAME=MODULE:FUNCTION")
         if name.strip() in out:
             raise SweepError(f"--metric {item!r}: metric {name.strip()!r} given twice")

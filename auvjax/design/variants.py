@@ -26,6 +26,7 @@ import numpy as np
 from auvjax.errors import UserError
 from auvjax.fields import batch_vehicle, check_values, expand_paths, set_values
 from auvjax.io import read_input
+from auvjax.textparse import NotANumber, NotFinite, assignment, finite_number
 from auvjax.vehicle import Vehicle, VehicleError
 
 __all__ = [
@@ -115,12 +116,11 @@ def _range_spec(text: str, where: str) -> tuple[float, float, int]:
     ends = []
     for name, p in zip(("START", "STOP"), parts[:2], strict=True):
         try:
-            x = float(p)
-        except ValueError:
-            raise SweepError(f"{where}: {name} {p.strip()!r} is not a number") from None
-        if not math.isfinite(x):
-            raise SweepError(f"{where}: {name} must be finite, got {p.strip()!r}")
-        ends.append(x)
+            ends.append(finite_number(p.strip()))
+        except NotANumber as exc:
+            raise SweepError(f"{where}: {name} {exc}") from None
+        except NotFinite:
+            raise SweepError(f"{where}: {name} must be finite, got {p.strip()!r}") from None
     try:
         count = int(parts[2])
     except ValueError:
@@ -212,9 +212,7 @@ def count_vary(items: Sequence[str]) -> int:
 def _vary_ranges(items: Sequence[str]) -> dict[str, str]:
     ranges: dict[str, str] = {}
     for item in items:
-        if "=" not in item:
-            raise SweepError(f"--vary {item!r}: expected FIELD={_RANGE_HELP}")
-        spec, rng = item.split("=", 1)
+        spec, rng = assignment(item, "--vary", f"FIELD={_RANGE_HELP}", SweepError)
         if not spec.strip():
             raise SweepError(f"--vary {item!r}: no field before '='")
         if spec.strip() in ranges:
