@@ -1,10 +1,12 @@
 """Command-line arguments shared by the CLI commands, and the checks they get before any compute.
 
-``--set`` values are checked against the vehicle-file rules (:func:`load_vehicle_with_overrides`),
-the scenario's times and voltages (:func:`scenario_with_overrides`), and ``--dt auto`` picks
-its step here (:func:`choose_step`); the ``NAME=VALUE`` lists of other options are read by
-:func:`assignments`. Output paths are :mod:`auvjax.commands.outputs`' job, the size of a run
-:mod:`auvjax.commands.budget`'s.
+The parsers of the commands that run a scenario (:func:`scenario_parser`,
+:func:`add_run_arguments`); ``--set`` values checked against the vehicle-file rules
+(:func:`load_vehicle_with_overrides`); the scenario's times and voltages
+(:func:`scenario_with_overrides`); ``--dt auto`` picks its step here (:func:`choose_step`) and
+the run's size is checked at it (:func:`check_run`, with :mod:`auvjax.commands.budget`'s
+estimates); the ``NAME=VALUE`` lists of other options are read by :func:`assignments`. Output
+paths are :mod:`auvjax.commands.outputs`' job.
 """
 
 from __future__ import annotations
