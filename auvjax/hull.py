@@ -299,7 +299,7 @@ class Estimate(NamedTuple):
         vehicle: the estimated :class:`~auvjax.vehicle.Vehicle`.
         provenance: ``{key path: how the number was obtained}``; the command that writes the
             vehicle file puts each note at the end of its key's line
-            (:func:`~auvjax.vehicle.dump_vehicle`'s ``comments``).
+            (:func:`~auvjax.vehicle_file.dump_vehicle`'s ``comments``).
     """
 
     vehicle: Vehicle
@@ -567,7 +567,7 @@ def estimate_vehicle(
 
     Returns:
         The vehicle and its provenance, ``{key path: note}`` (the ``comments`` a command gives
-        :func:`~auvjax.vehicle.dump_vehicle`).
+        :func:`~auvjax.vehicle_file.dump_vehicle`).
 
     Raises:
         HullError: a non-positive or non-finite size, mass, rho, g, ca_surge, a negative cd or

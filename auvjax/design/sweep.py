@@ -5,7 +5,7 @@ or more vehicle fields by path, each row is one variant) and returns, per varian
 of merit of :mod:`auvjax.metrics` and any user metrics. How it runs:
 
 - **Batch-last.** The variants of a block form one batch-last vehicle
-  (:func:`auvjax.vehicle.batch_vehicle`: the touched leaves get a trailing axis) and one state
+  (:func:`auvjax.fields.batch_vehicle`: the touched leaves get a trailing axis) and one state
   of shape (12 + 2n, b); :func:`auvjax.integrate.rollout` integrates the block at once, and the
   metrics are computed inside the same jit-compiled program from the states at the output
   interval, folded in as the run goes (:func:`auvjax.metrics.folded`; user metrics need the
