@@ -137,7 +137,7 @@ def run_fit_rows(b):
         truth, logs = make_logs(veh, Path(tmp), cfg.get("fit_log_seconds"))
     noise = {k: s.noise for k, s in synthetic.FREE_SENSORS.items()}
     total = sum(log.duration for log in logs)
-    from identification.objective import Settings
+    from identification.settings import Settings
 
     free_initial = tuple(x for x in str(cfg.get("fit_free_initial") or "").split(",") if x)
     jax.clear_caches()  # the fit compiles its own programs from scratch

@@ -51,8 +51,8 @@ def crb(case_dir: Path, case: sc.Case, info: dict):
     from auvjax import state as st
     from auvjax.vehicle import load_vehicle
     from identification import FitProblem, Settings, read_log
-    from identification.objective import expand_state_names
     from identification.parameters import ParameterSpace
+    from identification.settings import expand_state_names
     from identification.statistics import correlation, covariance
 
     truth = load_vehicle(case_dir / "truth.toml")

@@ -54,9 +54,10 @@ from identification.fit import (
     truth_comparison,
 )
 from identification.logs import Log, LogError, read_log
-from identification.objective import FitProblem, FitSetupError, Settings
+from identification.objective import FitProblem
 from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import FreeParameter, ParameterSpace
+from identification.settings import FitSetupError, Settings
 
 __all__ = [
     "fit",

@@ -31,9 +31,10 @@ import numpy as np
 from auvjax.logfile import third_differences
 from auvjax.vehicle import Vehicle, get_value
 from identification.logs import Log
-from identification.objective import FitProblem, FitSetupError, Settings
+from identification.objective import FitProblem
 from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import ParameterSpace
+from identification.settings import FitSetupError, Settings
 from identification.statistics import ParameterEstimate, correlation, covariance, verdicts
 
 __all__ = [
@@ -465,7 +466,7 @@ def fit(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
         noise: {channel or prefix: std}; channels not given are estimated from the data.
         optimizer: ``lm`` (Levenberg-Marquardt) or ``bfgs`` (no continuation, no global
             stage).
-        settings: simulation and comparison options (:class:`~.objective.Settings`).
+        settings: simulation and comparison options (:class:`~.settings.Settings`).
         max_iterations, time_limit: of the final fit of each stage [iterations, s].
         noise_rounds: most fits while estimating the noise of channels whose data show none.
         rse_threshold: relative standard error above which a value is not identifiable.
@@ -477,7 +478,7 @@ def fit(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
         seed: of the global stage's draws.
         reuse: a problem (``result.problem`` of an earlier fit) whose compilations to share:
             logs of the same layout with other measured values, same everything else
-            (checked, else :class:`~.objective.FitSetupError`).
+            (checked, else :class:`~.settings.FitSetupError`).
         progress: receives lines of progress text (None: silent).
 
     Returns:

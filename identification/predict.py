@@ -34,9 +34,10 @@ from identification.fit import (
     sample_predictions,
 )
 from identification.logs import Log
-from identification.objective import FitProblem, FitSetupError, Settings
+from identification.objective import FitProblem
 from identification.optimize import levenberg_marquardt
 from identification.parameters import ParameterSpace
+from identification.settings import FitSetupError, Settings
 
 __all__ = ["Prediction", "predict", "default_bias", "AUTO_BIAS", "BIAS_PRIOR"]
 

@@ -15,8 +15,10 @@ from conftest import BENCH_FREE, DT_BENCH, TRUE_VALUES
 
 from auvjax.logfile import write_log
 from identification import Settings, read_log, synthetic
-from identification.objective import FitProblem, FitSetupError, GroupArrays
+from identification.objective import FitProblem
 from identification.parameters import ParameterSpace
+from identification.pieces import GroupArrays
+from identification.settings import FitSetupError
 
 
 @pytest.mark.slow

@@ -230,7 +230,7 @@ def finite_number(text: str) -> float:
 
 def bias_channels(text: str) -> tuple:
     """--bias as channel names (checked: unknown names are a UserError naming the option)."""
-    from identification.objective import FitSetupError, expand_bias
+    from identification.settings import FitSetupError, expand_bias
 
     try:
         return expand_bias(text.split(","))

@@ -256,8 +256,8 @@ def run(args: argparse.Namespace) -> int:
     from auvjax.logfile import log_warnings
     from auvjax.vehicle import load_vehicle
     from identification import read_log
-    from identification.objective import expand_state_names
     from identification.parameters import ParameterSpace
+    from identification.settings import expand_state_names
 
     vehicle = common.load_vehicle_with_overrides(args.vehicle, args.set)
     truth = load_vehicle(args.truth) if args.truth else None

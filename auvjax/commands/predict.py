@@ -55,8 +55,8 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     from identification import read_log
-    from identification.objective import Settings
     from identification.predict import default_bias, predict
+    from identification.settings import Settings
 
     if not (math.isfinite(args.window) and args.window > 0):
         raise UserError(f"--window must be a positive number of seconds, got {args.window!r}")

@@ -39,7 +39,7 @@ from auvjax import integrate, timegrid
 from auvjax import state as st
 from auvjax.errors import UserError
 from auvjax.vehicle import Vehicle
-from identification.objective import FreeModel
+from identification.models import FreeModel
 from identification.parameters import ParameterSpace
 from identification.sensors import Sensor, expand_sensors
 from identification.statistics import correlation, covariance

@@ -32,9 +32,10 @@ from auvjax.logfile import write_log
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle
 from identification.logs import read_log
-from identification.objective import FitProblem, Settings
+from identification.objective import FitProblem
 from identification.parameters import ParameterSpace
 from identification.sensors import Sensor, expand_sensors
+from identification.settings import Settings
 from identification.statistics import ParameterEstimate, correlation, covariance, verdicts
 from identification.synthetic import make_free_log
 
