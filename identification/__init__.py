@@ -43,21 +43,15 @@ from identification.features import (
     fit_features,
     sensitivity,
 )
-from identification.fit import (
-    ChannelFit,
-    FitResult,
-    ParameterEstimate,
-    StateEstimate,
-    fit,
-    fit_quality,
-    noise_from_data,
-    truth_comparison,
-)
+from identification.fit import FitResult, StateEstimate, fit, truth_comparison
+from identification.fit_statistics import ChannelFit, fit_quality
 from identification.logs import Log, LogError, read_log
+from identification.noise import noise_from_data
 from identification.objective import FitProblem
 from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import FreeParameter, ParameterSpace
 from identification.settings import FitSetupError, Settings
+from identification.statistics import ParameterEstimate
 
 __all__ = [
     "fit",

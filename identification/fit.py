@@ -1,20 +1,22 @@
-"""Fit vehicle and thruster coefficients to logs, with standard errors and identifiability.
+"""Fit vehicle and thruster coefficients to logs: the strategy, and what a fit returns.
 
 :func:`fit` does the whole job: build the least-squares problem (:mod:`.objective`), weight each
-channel by its noise standard deviation (given, or estimated: first from the data's own
-third differences, then from the fit's residuals, refitting until the weights settle), run the
-optimiser (:mod:`.optimize`), and derive the statistics at the optimum:
+channel by its noise standard deviation (:mod:`.noise`: given, or estimated: first from the
+data's own third differences, then, for a channel whose data show none, from the fit's
+residuals, refitting until the weights settle), run the optimiser (:mod:`.optimize`), and
+derive the statistics, verdicts and fit quality at the optimum (:mod:`.fit_statistics`).
 
-- covariance of the fitted values from the Gauss-Newton Hessian, Cov = s^2 (J^T J)^-1, with
-  s^2 = 2 cost / (M - P) when the noise was estimated (1 when every channel's noise was
-  given), mapped to physical units by the delta method (dp/dtheta of each transform);
-- standard errors, relative standard errors and the correlation matrix;
-- a parameter is *not identifiable* from these logs when its relative standard error exceeds
-  ``rse_threshold`` (the marginal error, which carries every correlation); a pair correlated
-  beyond ``corr_threshold`` is a note saying which of their sum and difference the logs pin
-  (:mod:`.statistics`); the warnings name the unidentifiable values;
-- per channel, as MATLAB's ``nlgreyest`` reports fit quality: NRMSE = |y - yhat| /
-  |y - mean(y)| and fit % = 100 (1 - NRMSE), over all logs and per log.
+The strategy, each stage only when the one before has not reached the data's noise:
+
+1. continuation (Levenberg-Marquardt): the first 4, 8, 16, ... s of every log, then the
+   whole logs, each fit starting where the last ended; the final fit stops on
+   convergence (or ``max_iterations`` / ``time_limit``, both generous);
+2. a global stage: ``global_starts`` random starts scored at once on a short horizon,
+   the best three fitted as in 1; the lowest cost wins.
+
+The result (:class:`FitResult`) carries the fitted vehicle, the estimates with their standard
+errors and identifiability, the fitted initial states (:class:`StateEstimate`), the channel
+checks and fit quality, and the predictions at every sample.
 """
 
 from __future__ import annotations
@@ -23,36 +25,36 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
-from auvjax.logfile import third_differences
 from auvjax.vehicle import Vehicle, get_value
+from identification.fit_statistics import (
+    FitStatistics,
+    Verdicts,
+    channel_fits,
+    fit_statistics,
+    fit_verdicts,
+    sample_predictions,
+)
 from identification.logs import Log
+from identification.noise import channel_checks, initial_noise, noise_free_warnings, refine_noise
 from identification.objective import FitProblem
 from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import ParameterSpace
 from identification.settings import FitSetupError, Settings
-from identification.statistics import ParameterEstimate, correlation, covariance, verdicts
+from identification.statistics import ParameterEstimate
 
 __all__ = [
     "fit",
     "compile_ahead",
     "FitResult",
-    "ParameterEstimate",
     "StateEstimate",
-    "ChannelFit",
-    "noise_from_data",
-    "fit_quality",
-    "correlated_residuals_note",
-    "channel_checks",
-    "ChannelCheck",
     "OPTIMIZERS",
     "truth_comparison",
-    "sample_predictions",
 ]
+
 
 OPTIMIZERS = ("lm", "bfgs")
 
@@ -65,17 +67,6 @@ class StateEstimate:
     value: float
     initial: float
     std_error: float
-
-
-@dataclass(frozen=True)
-class ChannelFit:
-    """Fit quality of one channel: samples, RMSE, NRMSE, fit %, noise std used."""
-
-    n: int
-    rmse: float
-    nrmse: float
-    fit_percent: float
-    noise_std: float
 
 
 @dataclass
@@ -132,87 +123,6 @@ class FitResult:
             if e.name == name or name in e.paths:
                 return e
         raise KeyError(name)
-
-
-def noise_from_data(logs: Sequence[Log], channel: str) -> float | None:
-    """Noise std of a channel from its samples alone (before any fit).
-
-    Third differences d3 = y[i+3] - 3 y[i+2] + 3 y[i+1] - y[i] of consecutive, equally spaced
-    samples: white noise of std s gives var(d3) = 20 s^2, while a smooth signal contributes
-    only h^3 d^3y/dt^3, so s = 1.4826 median(|d3|) / sqrt(20) (the median makes the rare
-    transients, steps in a voltage for instance, count for nothing). Samples unevenly spaced
-    (a sensor on a jittering clock) use the third divided difference scaled the same way
-    (:func:`auvjax.logfile.third_differences`; identical for even spacing). Pooled over logs;
-    None if no four consecutive near-evenly spaced samples exist.
-    """
-    d3_all = [third_differences(*log.samples(channel)) for log in logs
-              if channel in log.channels]
-    if not d3_all or not sum(d.size for d in d3_all):
-        return None
-    d3 = np.concatenate(d3_all)
-    return float(1.4826 * np.median(np.abs(d3)))
-
-
-def _noise_from_data(logs, channel):
-    """(:func:`noise_from_data`, how many third differences it rests on)."""
-    n = 0
-    for log in logs:
-        if channel in log.channels:
-            n += max(log.samples(channel)[0].size - 3, 0)
-    return noise_from_data(logs, channel), n
-
-
-def fit_quality(y: np.ndarray, yhat: np.ndarray, noise_std: float = math.nan) -> ChannelFit:
-    """NRMSE = |y - yhat| / |y - mean(y)| and fit % = 100 (1 - NRMSE) (nlgreyest's)."""
-    e = y - yhat
-    dev = float(np.linalg.norm(y - np.mean(y))) if y.size else 0.0
-    nrmse = float(np.linalg.norm(e)) / dev if dev > 0 else math.inf
-    return ChannelFit(
-        n=int(y.size),
-        rmse=float(np.sqrt(np.mean(e * e))) if y.size else math.nan,
-        nrmse=nrmse,
-        fit_percent=100.0 * (1.0 - nrmse) if math.isfinite(nrmse) else -math.inf,
-        noise_std=float(noise_std),
-    )
-
-
-def _given_noise(noise: Mapping[str, float] | None, channels: Sequence[str]) -> dict:
-    """{channel: std} from user input keyed by channel (``z``) or per-thruster prefix
-    (``Omega`` = every Omega<k>)."""
-    out = {}
-    for key, value in (noise or {}).items():
-        value = float(value)
-        if not (value > 0 and math.isfinite(value)):
-            raise FitSetupError(f"noise {key}={value!r}: must be a positive number")
-        hits = [c for c in channels if c == key or (c.startswith(key) and c[len(key):].isdigit())]
-        if not hits:
-            raise FitSetupError(f"noise {key!r}: no such channel in the logs "
-                                f"({', '.join(channels)})")
-        for c in hits:
-            out[c] = value
-    return out
-
-
-@dataclass(frozen=True)
-class ChannelCheck:
-    """Whether one channel of one log is fitted to its noise.
-
-    Attributes:
-        log, channel: which.
-        n: samples compared.
-        rms_ratio: rms of the residuals over the noise std used (1 at the optimum of a model
-            that explains the data).
-        limit: the largest ratio chance allows for n samples (3 standard deviations of the
-            rms of n normal residuals, plus the uncertainty of the noise estimate itself).
-        ok: rms_ratio <= limit.
-    """
-
-    log: str
-    channel: str
-    n: int
-    rms_ratio: float
-    limit: float
-    ok: bool
 
 
 # Convergence in the statistical sense: the residuals are noise-weighted, so the cost is half a
@@ -388,51 +298,6 @@ def _multistart(problem, sigma, best, say, *, n_starts, seed, horizon, spread, f
     return best
 
 
-def channel_checks(problem: FitProblem, aux, sigma: Mapping[str, float],
-                   noise_n: Mapping[str, int]) -> list:
-    """One :class:`ChannelCheck` per log and channel, at an evaluation's ``aux``.
-
-    With n residuals of a channel whose noise std is sigma, n (rms / sigma)^2 of an optimum
-    that explains the data is chi-square with about n degrees of freedom; the limit is its
-    upper quantile at probability 1e-3 / (number of checks) (Wilson-Hilferty), so that a fit
-    at the optimum passes all checks 999 times in 1,000, times 1 + z 1.5 / sqrt(noise_n) for
-    the uncertainty of a noise std estimated from ``noise_n`` third differences (the median's
-    efficiency, and their overlap), plus 2%.
-    """
-    out = []
-    n_checks = sum(len(g.channels) * len(g.logs) for g in problem.groups)
-    z = _normal_quantile(1.0 - 1e-3 / max(n_checks, 1))
-    for g, (yhat, _, _) in zip(problem.groups, aux, strict=True):
-        yhat = np.asarray(yhat)
-        for gi, log in g.logs:
-            in_log = (g.piece_log == gi)[:, None] & g.row_valid
-            for ci, c in enumerate(g.channels):
-                m = in_log & (g.row_ch == ci)
-                n = int(m.sum())
-                if not n:
-                    continue
-                e = yhat[m] - g.row_y[m]
-                ratio = float(np.sqrt(np.mean(e * e))) / sigma[c]
-                nn = noise_n.get(c, 0)
-                a = 2.0 / (9.0 * n)
-                chi = math.sqrt(max(1.0 - a + z * math.sqrt(a), 0.0) ** 3)
-                limit = 1.02 * chi * (1.0 + (z * 1.5 / math.sqrt(nn) if nn else 0.0))
-                out.append(ChannelCheck(log.name, c, n, ratio, limit, bool(ratio <= limit)))
-    return out
-
-
-def _normal_quantile(p: float) -> float:
-    """The standard normal quantile (bisection on erf; p in (0.5, 1))."""
-    lo, hi = 0.0, 40.0
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        if 0.5 * (1.0 + math.erf(mid / math.sqrt(2.0))) < p:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
-
-
 def fit(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
         bounds: Mapping[str, tuple] | None = None, transforms: Mapping[str, str] | None = None,
         noise: Mapping[str, float] | None = None, optimizer: str = "lm",
@@ -441,21 +306,13 @@ def fit(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
         gradient: str = "forward", start: Mapping[str, float] | None = None,
         continuation: bool = True, global_starts: int = 24, seed: int = 0,
         reuse: FitProblem | None = None, progress: Callable | None = print) -> FitResult:
-    """Fit free vehicle parameters to logs.
-
-    The strategy, each stage only when the one before has not reached the data's noise:
-
-    1. continuation (Levenberg-Marquardt): the first 4, 8, 16, ... s of every log, then the
-       whole logs, each fit starting where the last ended; the final fit stops on
-       convergence (or ``max_iterations`` / ``time_limit``, both generous);
-    2. a global stage: ``global_starts`` random starts scored at once on a short horizon,
-       the best three fitted as in 1; the lowest cost wins.
+    """Fit free vehicle parameters to logs, by the strategy of the module docstring.
 
     The noise std of each channel is the one given, else the one the data show (third
-    differences, :func:`noise_from_data`); residuals never replace it. A channel whose data
-    show none gets its noise from the residuals, refitting up to ``noise_rounds`` times. Every
-    channel of every log is checked against its noise (:func:`channel_checks`); a misfit is
-    reported, and identifiability verdicts are only issued for a converged fit.
+    differences, :func:`~.noise.noise_from_data`); residuals never replace it. A channel whose
+    data show none gets its noise from the residuals, refitting up to ``noise_rounds`` times.
+    Every channel of every log is checked against its noise (:func:`~.noise.channel_checks`);
+    a misfit is reported, and identifiability verdicts are only issued for a converged fit.
 
     Args:
         vehicle: the starting vehicle; everything not freed keeps its value.
@@ -489,27 +346,45 @@ def fit(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
     _check_choices(optimizer, gradient)
     settings = settings or Settings()
     space = ParameterSpace(vehicle, free, tie=tie, bounds=bounds, transforms=transforms)
-    notes = list(space.notes) + [f"{log.name}: {n}" for log in logs for n in log.notes]
     problem = FitProblem(vehicle, list(logs), space, settings, compile_from=reuse)
-    t_compile = time.perf_counter()
-    problem.initialise_segments()  # (compiles the linearisation, when it has work to do)
-    noise_est = _initial_noise(problem, logs, noise)
-    _announce(problem, logs, settings, optimizer, say)
-    z = _starting_point(problem, start)
-    compile_time = _first_linearisation(problem, noise_est.sigma, z, t_compile, say)
+    noise_est, z, compile_time = _prepare(problem, settings, noise, optimizer, start, say)
     stages = _Stages(problem, say, optimizer=optimizer, max_iterations=max_iterations,
                      deadline=t_start + time_limit, gradient=gradient,
                      horizons=_horizons(logs) if continuation else [],
                      global_starts=global_starts, seed=seed, noise_n=noise_est.n)
-    rounds, z = _noise_rounds(stages, z, noise_est, noise_rounds)
-    stats = _statistics(problem, z, noise_est)
-    verdicts = _verdicts(problem, stats, rounds[-1], rse_threshold, corr_threshold)
-    verdicts.warnings.extend(_noise_free_warnings(noise_est, settings.dt))
+    rounds, z = refine_noise(stages.fit, problem, z, noise_est, noise_rounds, say)
+    return _finish(vehicle, problem, z, rounds, noise_est, t_start, say,
+                   optimizer=optimizer, compile_time_s=compile_time,
+                   rse_threshold=rse_threshold, corr_threshold=corr_threshold)
+
+
+def _prepare(problem: FitProblem, settings: Settings, noise, optimizer: str, start, say):
+    """(noise estimate, starting vector, compile time) of a new problem: its shooting segments
+    initialised, the noise from the data or as given, the set-up announced, and the start
+    compiled and linearised (a start that does not simulate is a :class:`FitSetupError`)."""
+    t_compile = time.perf_counter()
+    problem.initialise_segments()  # (compiles the linearisation, when it has work to do)
+    noise_est = initial_noise(problem, problem.logs, noise)
+    _announce(problem, problem.logs, settings, optimizer, say)
+    z = _starting_point(problem, start)
+    compile_time = _first_linearisation(problem, noise_est.sigma, z, t_compile, say)
+    return noise_est, z, compile_time
+
+
+def _finish(vehicle, problem: FitProblem, z, rounds, noise_est, t_start, say, *,
+            rse_threshold: float, corr_threshold: float, **fields) -> FitResult:
+    """The statistics and verdicts at the fit's optimum z, its warnings said, as a
+    :class:`FitResult` (``fields``: the fit's other options and timings, by name)."""
+    stats = fit_statistics(problem, z, noise_est)
+    verdicts = fit_verdicts(problem, stats, rounds[-1], rse_threshold, corr_threshold)
+    verdicts.warnings.extend(noise_free_warnings(noise_est, problem.settings.dt))
     for w in verdicts.warnings:
         say("  warning: " + w)
+    notes = list(problem.space.notes) + [f"{log.name}: {n}" for log in problem.logs
+                                         for n in log.notes]
     return _fit_result(vehicle, problem, z, stats, verdicts, rounds, noise_est, t_start,
-                       optimizer=optimizer, compile_time_s=compile_time, notes=notes,
-                       rse_threshold=rse_threshold, corr_threshold=corr_threshold)
+                       notes=notes, rse_threshold=rse_threshold,
+                       corr_threshold=corr_threshold, **fields)
 
 
 def compile_ahead(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
@@ -534,7 +409,7 @@ def compile_ahead(vehicle: Vehicle, logs: Sequence[Log], free, *, tie=None,
         try:
             space = ParameterSpace(vehicle, free, tie=tie, bounds=bounds, transforms=transforms)
             problem = FitProblem(vehicle, list(logs), space, settings or Settings())
-            weights = problem.weights(_initial_noise(problem, logs, noise).sigma)
+            weights = problem.weights(initial_noise(problem, logs, noise).sigma)
             z = problem.z0()
             problem.linearize(z, weights)[0].block_until_ready()
         except Exception:  # noqa: BLE001  the fit itself raises it, with its context
@@ -620,146 +495,19 @@ class _Stages:
         return res
 
 
-def _noise_rounds(stages: _Stages, z, noise_est, noise_rounds: int):
-    """(rounds, z): fits, each followed, for the channels whose data show no noise, by noise
-    stds re-estimated from its residuals (``noise_est.sigma`` updated), until they settle
-    (within 25%), a fit does not converge, or ``noise_rounds`` fits."""
-    problem, logs, sigma = stages.problem, stages.problem.logs, noise_est.sigma
-    M = problem.n_measurements
-    unseen = [c for c in problem.channel_names
-              if noise_est.estimated[c] and c not in noise_est.from_data]
-    rounds: list[OptimizeResult] = []
-    for rnd in range(max(1, noise_rounds)):
-        res = stages.fit(z, sigma)
-        rounds.append(res)
-        z = np.asarray(res.x, dtype=np.float64)
-        if not unseen or not res.converged or rnd == noise_rounds - 1:
-            break
-        resid = _raw_residuals(problem, problem.linearize(z, problem.weights(sigma))[4])
-        new = {c: _residual_std(resid[c], problem.size, M, logs, c) for c in unseen}
-        if max(abs(math.log(new[c] / sigma[c])) for c in unseen) < math.log(1.25):
-            break
-        stages.say(f"  noise of {', '.join(unseen)} (the data show none) re-estimated from the "
-                   "residuals; refitting")
-        sigma.update(new)
-    return rounds, z
 
-
-class _Statistics(NamedTuple):
-    """The statistics at the optimum (:func:`_statistics`)."""
-
-    cost: float
-    residual_variance: float  # s^2 = 2 cost / (M - P)
-    covariance: np.ndarray  # in the optimiser's variables
-    values: np.ndarray  # physical values of the parameters
-    std_errors: np.ndarray  # of the parameters and state entries, physical units
-    state_values: np.ndarray
-    state_std_errors: np.ndarray
-    correlation: np.ndarray
-    corr_names: list
-    checks: list  # ChannelCheck per log and channel
-    from_residuals: dict  # channel -> std of the residuals
-    aux: list  # the final evaluation's aux
-    correlation_factor: float  # N / N_eff of the weighted residuals
-
-
-def _statistics(problem: FitProblem, z, noise_est) -> _Statistics:
-    """Covariance (widened by the residual variance, never narrowed), standard errors,
-    correlation over parameters and free initial states, and the channel checks, at z."""
-    sigma, logs, space = noise_est.sigma, problem.logs, problem.space
-    P, E, M = space.n, problem.size - space.n, problem.n_measurements
-    r, ok, A, g, aux = problem.linearize(z, problem.weights(sigma))
-    checks = channel_checks(problem, aux, sigma, noise_est.n)
-    resid = _raw_residuals(problem, aux)
-    from_residuals = {c: _residual_std(resid[c], problem.size, M, logs, c)
-                      for c in problem.channel_names}
-    cost = 0.5 * float(jnp.sum(r * r))
-    s2 = 2.0 * cost / max(M - problem.size, 1)
-    # The noise is known (given or seen in the data): the covariance is (J^T J)^-1, widened
-    # by the residual variance when the residuals exceed the noise (never narrowed).
-    cov = covariance(np.asarray(A)) * max(1.0, s2)
-    theta = z[:P]
-    dpdth = space.derivatives(theta)
-    values = np.asarray(space.values(jnp.asarray(theta)))
-    se_theta = np.sqrt(np.diag(cov))
-    se = np.abs(np.concatenate([dpdth, np.ones(E)])) * se_theta
-    se_states = se_theta[P:] * problem.entry_scales() if E else np.zeros(0)
-    # Correlation over parameters, free *initial* states (not shooting segments) and biases.
-    keep = list(range(P)) + [P + i for i, (gi, s, _) in enumerate(problem.state_entries)
-                             if problem.groups[gi].src_first[s]]
-    keep += [P + problem.n_states + j for j in range(len(problem.bias_entries))]
-    corr = correlation(cov[np.ix_(keep, keep)])
-    corr_names = space.names + [problem.state_entry_name(i - P) for i in keep[P:]]
-    return _Statistics(cost, s2, cov, values, se, problem.state_values(z), se_states, corr,
-                       corr_names, checks, from_residuals, aux,
-                       problem.correlation_factor(np.asarray(r)))
-
-
-class _Verdicts(NamedTuple):
-    """Estimates with their identifiability, the state estimates, warnings, the message and
-    the notes on strong correlations."""
-
-    estimates: list
-    states: list
-    warnings: list
-    message: str
-    converged: bool
-    notes: list
-
-
-def _verdicts(problem, stats: _Statistics, last: OptimizeResult, rse_threshold,
-              corr_threshold) -> _Verdicts:
-    """Identifiability verdicts and correlation notes (only for a converged fit), misfit
-    warnings and the message (with advice when the fit did not converge)."""
-    space = problem.space
-    converged = bool(last.converged)
-    not_judged = () if converged else (
-        "not judged: the fit did not converge, so these statistics are not those of the "
-        "optimum",)
-    estimates, notes = verdicts(space.params, stats.values, stats.std_errors,
-                                stats.correlation, rse_threshold, corr_threshold, not_judged)
-    warnings = [f"not identifiable: {e.name}: " + "; ".join(e.reasons)
-                for e in estimates if e.reasons and converged]
-    states = [StateEstimate(problem.state_entry_name(i), float(stats.state_values[i]),
-                            float(_state_initial(problem, i)), float(stats.state_std_errors[i]))
-              for i in range(problem.size - space.n)]
-    warnings += _misfit_warnings(stats.checks)
-    message = last.message
-    if not converged:
-        message += "; " + _advice(last, stats.checks)
-        warnings.insert(0, "NOT converged: " + message)
-    return _Verdicts(estimates, states, warnings, message, converged,
-                     notes if converged else [])
-
-
-def _channel_fits(preds: dict, sigma: Mapping[str, float]):
-    """(per_log, pooled): :func:`fit_quality` per log and channel, and per channel over all
-    logs."""
-    per_log, pooled = {}, {}
-    for log_name, chans in preds.items():
-        per_log[log_name] = {}
-        for c, p in chans.items():
-            per_log[log_name][c] = fit_quality(p["y"], p["yhat"], sigma[c])
-            pooled.setdefault(c, ([], []))
-            pooled[c][0].append(p["y"])
-            pooled[c][1].append(p["yhat"])
-    channel_fits = {c: fit_quality(np.concatenate(a), np.concatenate(b), sigma[c])
-                    for c, (a, b) in pooled.items()}
-    return per_log, channel_fits
-
-
-def _fit_result(vehicle, problem, z, stats: _Statistics, verdicts: _Verdicts, rounds,
+def _fit_result(vehicle, problem, z, stats: FitStatistics, verdicts: Verdicts, rounds,
                 noise_est, t_start, **fields) -> FitResult:
     """The :class:`FitResult` of the stages' outputs (``fields``: the rest, by name), its wall
     time counted from ``t_start``."""
     preds = sample_predictions(problem, stats.aux)
-    per_log, channel_fits = _channel_fits(preds, noise_est.sigma)
+    per_log, pooled = channel_fits(preds, noise_est.sigma)
     fitted = problem.space.apply(vehicle, jnp.asarray(z[: problem.n_params]))
     return FitResult(
         vehicle=_concrete(fitted), start_vehicle=vehicle, space=problem.space, problem=problem,
-        z=z, estimates=verdicts.estimates, states=verdicts.states,
+        z=z, estimates=verdicts.estimates, states=_state_estimates(problem, stats),
         correlation=stats.correlation, corr_names=stats.corr_names,
-        covariance_theta=stats.covariance, channels=channel_fits, per_log=per_log,
+        covariance_theta=stats.covariance, channels=pooled, per_log=per_log,
         noise=noise_est.sigma, noise_estimated=noise_est.estimated,
         noise_from_data={c: v for c, v in noise_est.from_data.items() if v is not None},
         noise_from_residuals=stats.from_residuals, residual_variance=stats.residual_variance,
@@ -769,73 +517,6 @@ def _fit_result(vehicle, problem, z, stats: _Statistics, verdicts: _Verdicts, ro
         correlation_notes=verdicts.notes, wall_time_s=time.perf_counter() - t_start,
         residual_correlation=stats.correlation_factor, **fields,
     )
-
-
-class _NoiseEstimate(NamedTuple):
-    """The noise std per channel and where it came from (:func:`_initial_noise`)."""
-
-    sigma: dict  # channel -> std used in the weights
-    estimated: dict  # channel -> bool: not given
-    from_data: dict  # channel -> std from the data's third differences
-    n: dict  # channel -> how many third differences that rests on
-    noise_free: dict = {}  # channel -> third-difference std / scale, for data at round-off
-
-
-# A channel whose third differences are below this fraction of its scale shows no sensor noise
-# (no sensor is that clean: a log written by a simulation, at the print precision): its weight
-# comes from the residuals, which are then the model's and the integration's error.
-CORRELATED_FACTOR = 4.0  # N / N_eff above which the standard errors get a note (2x)
-
-
-def correlated_residuals_note(factor: float) -> list[str]:
-    """The note (a list of one, or none) on residuals correlated in time: the standard
-    errors count every sample as independent, so with N / N_eff = ``factor`` they are about
-    sqrt(factor) times too small where the residuals are model error rather than noise."""
-    if not factor > CORRELATED_FACTOR:
-        return []
-    return [f"residuals correlated in time: N/N_eff = {factor:.3g} (integrated autocorrelation "
-            "time per log and channel); the standard errors treat every sample as independent, "
-            f"so where the residuals are model error they are about {math.sqrt(factor):.2g}x "
-            "too small"]
-
-
-NOISE_FREE = 1e-6
-
-
-def _initial_noise(problem, logs, noise) -> _NoiseEstimate:
-    """The noise std per channel, given or from the data (third differences), whether it was
-    estimated, the data's estimate, and how many third differences it rests on."""
-    channels = problem.channel_names
-    given = _given_noise(noise, channels)
-    from_data, noise_n, noise_free = {}, {}, {}
-    for c in channels:
-        s, n = _noise_from_data(logs, c)
-        if s is not None and s >= NOISE_FREE * _channel_scale(logs, c):
-            from_data[c], noise_n[c] = s, n
-        elif s is not None and c not in given:
-            noise_free[c] = s / _channel_scale(logs, c)
-    sigma = {}
-    for c in channels:
-        scale = _channel_scale(logs, c)
-        s0 = given.get(c, from_data.get(c, 1e-3 * scale))
-        sigma[c] = max(s0, 1e-9 * scale, 1e-12)
-        if c in given:
-            noise_n.pop(c, None)
-    estimated = {c: c not in given for c in channels}
-    return _NoiseEstimate(sigma, estimated, from_data, noise_n, noise_free)
-
-
-def _noise_free_warnings(noise_est: _NoiseEstimate, dt: float) -> list[str]:
-    """What the fit says of each channel whose data show no sensor noise."""
-    return [f"{c}: the data look noise-free (third differences {f:.1g} of the channel's scale, "
-            "round-off): its weight is the residuals' rms, the model's and the integration's "
-            f"error (dt {dt:g} s), not a sensor's noise, and its misfit check is judged against "
-            "that" for c, f in noise_est.noise_free.items()]
-
-
-def _residual_std(e, size, M, logs, c) -> float:
-    dof = max(e.size - size * e.size / max(M, 1), 1.0)
-    return max(math.sqrt(float(np.sum(e * e)) / dof), 1e-9 * _channel_scale(logs, c), 1e-12)
 
 
 def _announce(problem, logs, settings, optimizer, say):
@@ -857,37 +538,15 @@ def _announce(problem, logs, settings, optimizer, say):
                                        f", {settings.interpolation} interpolation between steps"))
 
 
-def _misfit_warnings(checks) -> list:
-    bad = [c for c in checks if not c.ok]
-    out = []
-    for c in sorted(bad, key=lambda c: -c.rms_ratio):
-        out.append(f"misfit: {c.log}: channel {c.channel}: residual rms {c.rms_ratio:.2f}x the "
-                   f"noise (chance allows {c.limit:.2f}x for {c.n} samples): the fit is not at "
-                   "the optimum, or the model misses something in this log")
-    return out
-
-
-def _advice(res: OptimizeResult, checks) -> str:
-    worst = max(checks, key=lambda c: c.rms_ratio, default=None)
-    where = (f" (worst: {worst.log} {worst.channel} at {worst.rms_ratio:.1f}x the noise)"
-             if worst is not None else "")
-    if res.status == 1:
-        h = res.history[-10:]
-        gain = (h[0]["cost"] - h[-1]["cost"]) / h[0]["cost"] if len(h) > 1 and h[0]["cost"] else 0
-        return (f"still improving (the last {len(h)} iterations lowered the cost by "
-                f"{100 * gain:.2g}%){where}: raise --max-iterations / --time-limit")
-    return (f"no step lowers the cost further{where}: the fit is stuck in a local minimum or the "
-            "model cannot explain the data; try --start from other values, --segment 5 "
-            "(multiple shooting), fewer free parameters, or check the logs' inputs and units")
-
-
 def _aligned(g) -> bool:
     return bool(np.all(np.sum(g.row_w != 0, axis=2)[g.row_valid] == 1))
 
 
-def _channel_scale(logs, c) -> float:
-    vals = np.concatenate([log.samples(c)[1] for log in logs if c in log.channels])
-    return float(np.std(vals)) + float(np.mean(np.abs(vals))) + 1e-12
+def _state_estimates(problem: FitProblem, stats: FitStatistics) -> list[StateEstimate]:
+    """The fitted initial (and segment) states and biases, with their standard errors."""
+    return [StateEstimate(problem.state_entry_name(i), float(stats.state_values[i]),
+                          float(_state_initial(problem, i)), float(stats.state_std_errors[i]))
+            for i in range(problem.size - problem.space.n)]
 
 
 def _state_initial(problem: FitProblem, i: int) -> float:
@@ -902,48 +561,6 @@ def _concrete(vehicle: Vehicle) -> Vehicle:
     import jax
 
     return jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)), vehicle)
-
-
-def _raw_residuals(problem: FitProblem, aux) -> dict:
-    """Unweighted residuals yhat - y per channel (pooled over logs), from an evaluation's aux."""
-    out: dict = {}
-    for g, (yhat, _, _) in zip(problem.groups, aux, strict=True):
-        yhat = np.asarray(yhat)
-        for ci, c in enumerate(g.channels):
-            m = g.row_valid & (g.row_ch == ci)
-            out.setdefault(c, []).append(yhat[m] - g.row_y[m])
-    return {c: np.concatenate(v) for c, v in out.items()}
-
-
-def sample_predictions(problem: FitProblem, aux) -> dict:
-    """Per log and channel: samples (t, y, yhat) and the simulated channel on kept steps."""
-    dt = problem.settings.dt
-    out: dict = {}
-    for g, (yhat, Y, _) in zip(problem.groups, aux, strict=True):
-        yhat, Y = np.asarray(yhat), np.asarray(Y)
-        for gi, log in g.logs:
-            chans = out.setdefault(log.name, {})
-            pieces = np.flatnonzero(g.piece_log == gi)
-            for ci, c in enumerate(g.channels):
-                if c not in log.channels:
-                    continue
-                ts, ys, yh = [], [], []
-                tsim, ysim = [], []
-                for p in pieces:
-                    m = g.row_valid[p] & (g.row_ch[p] == ci)
-                    ts.append(g.row_t[p][m])
-                    ys.append(g.row_y[p][m])
-                    yh.append(yhat[p][m])
-                    n_valid = g.valid[p] // g.k + 1
-                    tsim.append(g.piece_t0[p] + np.arange(n_valid) * g.k * dt)
-                    ysim.append(Y[p, ci, :n_valid])
-                t = np.concatenate(ts)
-                order = np.argsort(t, kind="stable")
-                chans[c] = dict(
-                    t=t[order], y=np.concatenate(ys)[order], yhat=np.concatenate(yh)[order],
-                    t_sim=np.concatenate(tsim), sim=np.concatenate(ysim),
-                )
-    return out
 
 
 def truth_comparison(result: FitResult, truth: Vehicle) -> dict:

@@ -26,14 +26,10 @@ import numpy as np
 
 from auvjax import state as st
 from auvjax.vehicle import Vehicle
-from identification.fit import (
-    ChannelFit,
-    StateEstimate,
-    fit_quality,
-    noise_from_data,
-    sample_predictions,
-)
+from identification.fit import StateEstimate
+from identification.fit_statistics import ChannelFit, fit_quality, sample_predictions
 from identification.logs import Log
+from identification.noise import noise_from_data
 from identification.objective import FitProblem
 from identification.optimize import levenberg_marquardt
 from identification.parameters import ParameterSpace

@@ -23,7 +23,8 @@ import numpy as np
 
 from auvjax.io import atomic_write_text
 from auvjax.vehicle import Vehicle, save_vehicle
-from identification.fit import FitResult, correlated_residuals_note, truth_comparison
+from identification.fit import FitResult, truth_comparison
+from identification.fit_statistics import correlated_residuals_note
 
 __all__ = ["report_dict", "write_report", "format_summary", "save_fitted_vehicle", "leaf_of",
            "prediction_dict", "write_prediction"]

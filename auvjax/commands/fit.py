@@ -488,7 +488,7 @@ def write_outputs(args: argparse.Namespace, result, truth) -> list[str]:
 
 def print_result(result, truth, written: list[str], t_start: float) -> None:
     """The summary tables, warnings, the fit's outcome and timing, the files written."""
-    from identification.fit import correlated_residuals_note
+    from identification.fit_statistics import correlated_residuals_note
     from identification.report import format_summary
 
     print(format_summary(result, truth))
