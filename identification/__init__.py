@@ -35,14 +35,8 @@ Typical use::
 The command line is ``auvjax fit`` (and ``auvjax make-logs`` for synthetic logs).
 """
 
-from identification.features import (
-    FeatureError,
-    FeatureFitResult,
-    Run,
-    Target,
-    fit_features,
-    sensitivity,
-)
+from identification.feature_fit import FeatureFitResult, fit_features, sensitivity
+from identification.features import FeatureError, Run, Target
 from identification.fit import FitResult, StateEstimate, fit, truth_comparison
 from identification.fit_statistics import ChannelFit, fit_quality
 from identification.logs import Log, LogError, read_log

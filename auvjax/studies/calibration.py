@@ -45,14 +45,8 @@ import numpy as np
 from auvjax.scenarios import BUILTIN as SCENARIOS
 from auvjax.thruster import motor_constants
 from auvjax.vehicle import Vehicle, expand_paths, get_value
-from identification.features import (
-    FeatureFitResult,
-    Run,
-    Sensitivity,
-    Target,
-    fit_features,
-    sensitivity,
-)
+from identification.feature_fit import FeatureFitResult, Sensitivity, fit_features, sensitivity
+from identification.features import Run, Target
 
 __all__ = [
     "CP_1IN",
