@@ -108,13 +108,14 @@ class FitResult:
     checks: list = field(default_factory=list)  # ChannelCheck per log and channel
     correlation_notes: list = field(default_factory=list)  # statistics.CorrelationNote
     # N / N_eff of the final residuals (FitProblem.correlation_factor): about 1 for white
-    # residuals; the standard errors assume it is, so above CORRELATED_FACTOR a note says
-    # by how much they understate the uncertainty if the residuals are model error
+    # residuals; the standard errors assume it is, so above CORRELATED_FACTOR (fit_statistics)
+    # a note says by how much they understate the uncertainty if the residuals are model error
     residual_correlation: float = 1.0
 
     @property
     def misfit(self) -> bool:
-        """Some channel of some log is not fitted to its noise (see :func:`channel_checks`)."""
+        """Some channel of some log is not fitted to its noise (see
+        :func:`~.noise.channel_checks`)."""
         return any(not c.ok for c in self.checks)
 
     def estimate(self, name: str) -> ParameterEstimate:
