@@ -372,10 +372,7 @@ def sensitivity(vehicle: Vehicle, runs: Sequence[Run], targets: Sequence[Target]
     S = Jf / problem.tol[:, None]
     cov = covariance(S[rows].T @ S[rows])
     rse = np.sqrt(np.diag(cov))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(rse, rse)
-    corr[~np.isfinite(corr)] = np.nan
-    np.fill_diagonal(corr, 1.0)
+    corr = correlation(cov)
     return Sensitivity(
         parameters=tuple(space.names), targets=tuple(t.name for t in problem.targets),
         matrix=S, relative_std_error=rse, correlation=corr,
