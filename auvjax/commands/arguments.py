@@ -222,7 +222,7 @@ def assignments(items, what: str, parse):
 
 def bias_channels(text: str) -> tuple:
     """--bias as channel names (checked: unknown names are a UserError naming the option)."""
-    from identification.objective import FitSetupError, expand_bias
+    from identification.settings import FitSetupError, expand_bias
 
     try:
         return expand_bias(text.split(","))

@@ -67,8 +67,8 @@ def run(args: argparse.Namespace) -> int:
     from auvjax.logfile import log_warnings
     from auvjax.vehicle_file import load_vehicle
     from identification import read_log
-    from identification.objective import expand_state_names
     from identification.parameters import ParameterSpace
+    from identification.settings import expand_state_names
 
     vehicle = arguments.load_vehicle_with_overrides(args.vehicle, args.set)
     truth = load_vehicle(args.truth) if args.truth else None
@@ -300,7 +300,7 @@ def write_outputs(args: argparse.Namespace, result, truth) -> list[str]:
 
 def print_result(result, truth, written: list[str], t_start: float) -> None:
     """The summary tables, warnings, the fit's outcome and timing, the files written."""
-    from identification.fit import correlated_residuals_note
+    from identification.fit_statistics import correlated_residuals_note
     from identification.report import format_summary
 
     print(format_summary(result, truth))

@@ -46,14 +46,8 @@ from auvjax.fields import expand_paths, get_value
 from auvjax.scenarios import BUILTIN as SCENARIOS
 from auvjax.thruster import motor_constants
 from auvjax.vehicle import Vehicle
-from identification.features import (
-    FeatureFitResult,
-    Run,
-    Sensitivity,
-    Target,
-    fit_features,
-    sensitivity,
-)
+from identification.feature_fit import FeatureFitResult, Sensitivity, fit_features, sensitivity
+from identification.features import Run, Target
 
 __all__ = [
     "CP_1IN",
