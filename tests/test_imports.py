@@ -63,9 +63,10 @@ LAYERS = {
         "auvjax.integrate", "auvjax.stepsize", "auvjax.postprocess", "auvjax.io", "auvjax.logfile",
         "auvjax.scenarios", "auvjax.stand", "auvjax.hull", "auvjax.metrics", "auvjax.plotting",
         "auvjax.importing"),
-    1: ("identification", "auvjax.design", "auvjax.export"),
-    2: ("auvjax.studies",),
-    3: ("auvjax.commands", "auvjax.cli"),
+    1: ("identification",),
+    2: ("auvjax.design", "auvjax.export"),
+    3: ("auvjax.studies",),
+    4: ("auvjax.commands", "auvjax.cli"),
 }
 
 
@@ -109,6 +110,17 @@ def _imports(tree, mods):
             for a in node.names:
                 if a.name.startswith(packages):
                     yield node, a, a.name
+
+
+def test_the_layer_order_is_the_real_one():
+    """Identification sits below design (the planner fits and predicts with it, never the
+    other way), design and export below the studies, the commands on top: an import from
+    identification into design is a layer violation."""
+    assert _layer("auvjax.dynamics") < _layer("identification.fit") < _layer(
+        "auvjax.design.planning") < _layer("auvjax.studies.calibration") < _layer(
+        "auvjax.commands.fit")
+    assert _layer("auvjax.export.fossen") == _layer("auvjax.design.sweep")
+    assert _layer("identification.objective") < _layer("auvjax.design.experiment")
 
 
 def test_layers_are_acyclic_and_no_private_name_crosses_a_module():
