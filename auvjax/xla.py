@@ -1,4 +1,5 @@
-"""XLA:CPU settings this model needs to run at speed, applied when auvjax is imported.
+"""XLA:CPU settings this model needs to run at speed, applied when asked (the CLI, or
+:func:`auvjax.configure_xla`), and the persistent compilation cache the commands use.
 
 XLA:CPU executes a while loop's body as a sequence of separate kernels ("thunks"); above
 512 bytes of buffers per body they are dispatched through a thread pool, at a few microseconds
