@@ -35,6 +35,7 @@ Typical use::
 The command line is ``auvjax fit`` (and ``auvjax make-logs`` for synthetic logs).
 """
 
+from auvjax.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.features import (
     FeatureError,
     FeatureFitResult,
@@ -55,7 +56,6 @@ from identification.fit import (
 )
 from identification.logs import Log, LogError, read_log
 from identification.objective import FitProblem, FitSetupError, Settings
-from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import FreeParameter, ParameterSpace
 
 __all__ = [

@@ -61,9 +61,9 @@ import numpy as np
 from auvjax import metrics, postprocess
 from auvjax.errors import UserError
 from auvjax.integrate import OK, Trajectory, prepare_scenario, rollout
+from auvjax.optimize import OptimizeResult, levenberg_marquardt
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle, VehicleError, expand_paths, get_value, set_values
-from identification.optimize import OptimizeResult, levenberg_marquardt
 from identification.parameters import ParameterSpace, apply_parameters
 from identification.static import Static
 from identification.statistics import ParameterEstimate, correlation, covariance, verdicts

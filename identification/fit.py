@@ -29,10 +29,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax.logfile import third_differences
+from auvjax.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from auvjax.vehicle import Vehicle, get_value
 from identification.logs import Log
 from identification.objective import FitProblem, FitSetupError, Settings
-from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import ParameterSpace
 from identification.statistics import ParameterEstimate, correlation, covariance, verdicts
 

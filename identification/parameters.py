@@ -2,19 +2,8 @@
 
 The optimiser works on an unconstrained vector theta (one entry per free value); the vehicle sees
 the physical values p(theta). Constraints are built into the map, never enforced by clipping
-(``jnp.clip`` has zero gradient at its bounds and stalls a gradient-based fit there):
-
-========== ======================================= ===========================================
-transform  p(theta)                                use
-========== ======================================= ===========================================
-log        lo + (p0 - lo) exp(theta)               p > lo (default lo = 0: positive
-                                                   coefficients); theta is a log-ratio
-softplus   lo + (p0 - lo) softplus(theta + a)      p > lo, linear far from the bound;
-           with a = log(e - 1), softplus(a) = 1
-upper      hi - (hi - p0) exp(-theta)              p < hi
-bounded    lo + (hi - lo) sigmoid(theta)           lo < p < hi (scaled sigmoid)
-linear     p0 + s theta, s = |p0| (or 1 if p0 = 0) signed quantities (positions, CPs, ...)
-========== ======================================= ===========================================
+(``jnp.clip`` has zero gradient at its bounds and stalls a gradient-based fit there); the maps
+are :mod:`auvjax.transforms`' (``log``, ``softplus``, ``upper``, ``bounded``, ``linear``).
 
 p0 is the starting value (the vehicle file's), so theta = 0 is the start for every transform
 but ``bounded``, and theta is dimensionless and O(1) for all of them, which suits both BFGS
@@ -28,7 +17,6 @@ all thrusters); untied, a glob frees each match on its own.
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -37,13 +25,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from auvjax.transforms import (
+    TRANSFORMS,
+    linear_scale,
+    theta_start,
+    transform_inverse,
+    transform_value,
+)
 from auvjax.vehicle import Vehicle, VehicleError, expand_paths, get_value, set_values
 
 __all__ = ["FreeParameter", "ParameterSpace", "TRANSFORMS", "apply_parameters",
            "default_transform"]
 
-TRANSFORMS = ("log", "softplus", "upper", "bounded", "linear")
-_SOFTPLUS_SHIFT = math.log(math.e - 1.0)  # softplus(a) = 1
 
 # Leaves whose values may take either sign (the vehicle schema's "any" rule).
 _SIGNED = re.compile(
@@ -86,38 +79,17 @@ class FreeParameter:
 
     def theta0(self) -> float:
         """theta at the starting value."""
-        if self.transform == "bounded":
-            f = (self.initial - self.lower) / (self.upper - self.lower)
-            return math.log(f / (1.0 - f))
-        return 0.0
+        return theta_start(self.transform, self.initial, self.lower, self.upper)
 
     def value(self, theta):
         """p(theta) (traceable)."""
-        p0, lo, hi = self.initial, self.lower, self.upper
-        if self.transform == "log":
-            return lo + (p0 - lo) * jnp.exp(theta)
-        if self.transform == "softplus":
-            return lo + (p0 - lo) * jax.nn.softplus(theta + _SOFTPLUS_SHIFT)
-        if self.transform == "upper":
-            return hi - (hi - p0) * jnp.exp(-theta)
-        if self.transform == "bounded":
-            return lo + (hi - lo) * jax.nn.sigmoid(theta)
-        return p0 + self.scale * theta
+        return transform_value(self.transform, theta, self.initial, self.lower, self.upper,
+                               self.scale)
 
     def theta_of(self, value: float) -> float:
         """The inverse map: theta for a physical value (must satisfy the constraint)."""
-        p0, lo, hi = self.initial, self.lower, self.upper
-        if self.transform == "log":
-            return math.log((value - lo) / (p0 - lo))
-        if self.transform == "softplus":
-            y = (value - lo) / (p0 - lo)
-            return math.log(math.expm1(y)) - _SOFTPLUS_SHIFT
-        if self.transform == "upper":
-            return -math.log((hi - value) / (hi - p0))
-        if self.transform == "bounded":
-            f = (value - lo) / (hi - lo)
-            return math.log(f / (1.0 - f))
-        return (value - p0) / self.scale
+        return transform_inverse(self.transform, value, self.initial, self.lower, self.upper,
+                                 self.scale)
 
 
 def _as_list(patterns) -> list[str]:
@@ -162,54 +134,8 @@ class ParameterSpace:
         if not paths and not allow_none:
             raise VehicleError("no free parameters given (e.g. --free drag.cd)")
         initial = {p: float(get_value(vehicle, p)) for p in paths}
-
-        def matches(pattern: str, what: str) -> list[str]:
-            got = expand_paths(vehicle, pattern)
-            stray = [p for p in got if p not in initial]
-            if stray:
-                raise VehicleError(f"{what} {pattern!r}: {stray[0]} is not a free parameter")
-            return got
-
-        rule_lo: dict[str, float | None] = {}
-        rule_hi: dict[str, float | None] = {}
-        for pattern, lohi in (bounds or {}).items():
-            try:
-                lo, hi = lohi
-            except (TypeError, ValueError):
-                raise VehicleError(f"bound {pattern!r}: expected (lower, upper)") from None
-            lo = None if lo is None else float(lo)
-            hi = None if hi is None else float(hi)
-            if lo is not None and hi is not None and not lo < hi:
-                raise VehicleError(f"bound {pattern!r}: lower {lo:g} is not below upper {hi:g}")
-            for p in matches(pattern, "bound"):
-                rule_lo[p], rule_hi[p] = lo, hi
-        rule_tf: dict[str, str] = {}
-        for pattern, name in (transforms or {}).items():
-            if name not in TRANSFORMS:
-                raise VehicleError(
-                    f"transform {pattern!r}: unknown {name!r} (one of {', '.join(TRANSFORMS)})"
-                )
-            for p in matches(pattern, "transform"):
-                rule_tf[p] = name
-
-        groups: list[tuple[str, list[str]]] = []
-        tied: dict[str, str] = {}
-        for pattern in _as_list(tie):
-            members = matches(pattern, "tie")
-            for p in members:
-                if p in tied:
-                    raise VehicleError(f"tie {pattern!r}: {p} is already tied by {tied[p]!r}")
-                tied[p] = pattern
-            groups.append((pattern, members))
-        order: list[tuple[str, list[str]]] = []
-        seen_groups = set()
-        for p in paths:
-            if p in tied:
-                if tied[p] not in seen_groups:
-                    seen_groups.add(tied[p])
-                    order.append(next(g for g in groups if g[0] == tied[p]))
-            else:
-                order.append((p, [p]))
+        rule_lo, rule_hi, rule_tf = _rules(vehicle, initial, bounds, transforms)
+        order = _groups(vehicle, initial, paths, tie)
 
         params = []
         self.notes: list[str] = []
@@ -264,8 +190,7 @@ class ParameterSpace:
                 )
         elif tf == "linear" and (lo is not None or hi is not None):
             raise VehicleError(f"{name}: transform 'linear' takes no bounds")
-        scale = abs(p0) if p0 != 0.0 else 1.0
-        return FreeParameter(name, members, p0, tf, lo, hi, scale)
+        return FreeParameter(name, members, p0, tf, lo, hi, linear_scale(p0))
 
     # ---- the map ---------------------------------------------------------------------------
 
@@ -309,6 +234,65 @@ class ParameterSpace:
     def apply(self, vehicle: Vehicle, theta) -> Vehicle:
         """``vehicle`` with every free path set from theta (traceable; works under jit/grad)."""
         return apply_parameters(self.params, vehicle, theta)
+
+
+def _matches(vehicle, initial, pattern: str, what: str) -> list[str]:
+    """The free paths ``pattern`` matches (every match must be free)."""
+    got = expand_paths(vehicle, pattern)
+    stray = [p for p in got if p not in initial]
+    if stray:
+        raise VehicleError(f"{what} {pattern!r}: {stray[0]} is not a free parameter")
+    return got
+
+
+def _rules(vehicle, initial, bounds, transforms) -> tuple[dict, dict, dict]:
+    """(lower, upper, transform) given per free path by the bound and transform patterns."""
+    rule_lo: dict[str, float | None] = {}
+    rule_hi: dict[str, float | None] = {}
+    for pattern, lohi in (bounds or {}).items():
+        try:
+            lo, hi = lohi
+        except (TypeError, ValueError):
+            raise VehicleError(f"bound {pattern!r}: expected (lower, upper)") from None
+        lo = None if lo is None else float(lo)
+        hi = None if hi is None else float(hi)
+        if lo is not None and hi is not None and not lo < hi:
+            raise VehicleError(f"bound {pattern!r}: lower {lo:g} is not below upper {hi:g}")
+        for p in _matches(vehicle, initial, pattern, "bound"):
+            rule_lo[p], rule_hi[p] = lo, hi
+    rule_tf: dict[str, str] = {}
+    for pattern, name in (transforms or {}).items():
+        if name not in TRANSFORMS:
+            raise VehicleError(
+                f"transform {pattern!r}: unknown {name!r} (one of {', '.join(TRANSFORMS)})"
+            )
+        for p in _matches(vehicle, initial, pattern, "transform"):
+            rule_tf[p] = name
+    return rule_lo, rule_hi, rule_tf
+
+
+def _groups(vehicle, initial, paths, tie) -> list[tuple[str, list[str]]]:
+    """(name, member paths) per entry of theta, in the order of ``paths``: a tied group where
+    its first member comes, every untied path on its own."""
+    groups: list[tuple[str, list[str]]] = []
+    tied: dict[str, str] = {}
+    for pattern in _as_list(tie):
+        members = _matches(vehicle, initial, pattern, "tie")
+        for p in members:
+            if p in tied:
+                raise VehicleError(f"tie {pattern!r}: {p} is already tied by {tied[p]!r}")
+            tied[p] = pattern
+        groups.append((pattern, members))
+    order: list[tuple[str, list[str]]] = []
+    seen_groups = set()
+    for p in paths:
+        if p in tied:
+            if tied[p] not in seen_groups:
+                seen_groups.add(tied[p])
+                order.append(next(g for g in groups if g[0] == tied[p]))
+        else:
+            order.append((p, [p]))
+    return order
 
 
 def _values(params, theta) -> jax.Array:

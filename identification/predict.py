@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from auvjax import state as st
+from auvjax.optimize import levenberg_marquardt
 from auvjax.vehicle import Vehicle
 from identification.fit import (
     ChannelFit,
@@ -35,7 +36,6 @@ from identification.fit import (
 )
 from identification.logs import Log
 from identification.objective import FitProblem, FitSetupError, Settings
-from identification.optimize import levenberg_marquardt
 from identification.parameters import ParameterSpace
 
 __all__ = ["Prediction", "predict", "default_bias", "AUTO_BIAS", "BIAS_PRIOR"]

@@ -48,6 +48,7 @@ from auvjax import esc
 from auvjax import thruster as thr
 from auvjax.errors import UserError
 from auvjax.io import read_input
+from auvjax.transforms import theta_start, transform_value
 from auvjax.vehicle import Thruster
 
 __all__ = [
@@ -125,6 +126,19 @@ def read_bluerobotics(path: str | os.PathLike, neutral: float = 1500.0) -> Bench
     if not rows:
         raise BenchFormatError(f"{path}: empty file")
     header = [h.strip() for h in rows[0]]
+    arr = _br_sheet(path, _br_rows(path, header, rows[1:]))
+    n = len(arr["pwm_us"])
+    sign = np.sign(arr["pwm_us"] - neutral)
+    return BenchPoints(
+        name=os.path.splitext(os.path.basename(path))[0],
+        pwm=arr["pwm_us"], supply=arr["voltage_V"], inflow=np.zeros(n),
+        omega=sign * arr["rpm"] * RPM, current=arr["current_A"], thrust=arr["force_kgf"] * KGF,
+    )
+
+
+def _br_rows(path: str, header: list, rows: list) -> dict:
+    """{column: values} of a sheet's data rows, each cell checked (a number, finite, in its
+    column's range); the header checked first (no column twice, none missing)."""
     twice = [c for i, c in enumerate(header) if c in header[:i]]
     if twice:
         raise BenchFormatError(f"{path}:1: column {twice[0]!r}: appears twice in the header")
@@ -134,7 +148,7 @@ def read_bluerobotics(path: str | os.PathLike, neutral: float = 1500.0) -> Bench
                                f"format has {', '.join(_BR_COLUMNS)})")
     idx = {c: header.index(c) for c in _BR_COLUMNS}
     data = {c: [] for c in _BR_COLUMNS}
-    for line, row in enumerate(rows[1:], start=2):
+    for line, row in enumerate(rows, start=2):
         if not any(cell.strip() for cell in row):
             continue
         if len(row) != len(header):
@@ -154,6 +168,12 @@ def read_bluerobotics(path: str | os.PathLike, neutral: float = 1500.0) -> Bench
                 raise BenchFormatError(f"{path}:{line}: column {c!r}: {text!r} is outside "
                                        f"{lo:g}..{hi:g} {unit}: not a bench thruster's value")
             data[c].append(v)
+    return data
+
+
+def _br_sheet(path: str, data: dict) -> dict:
+    """The columns as arrays, after the checks of the sheet as a whole: at least 4 rows, one
+    supply voltage > 0, and rpm, thrust and current not 0 throughout."""
     n = len(data["pwm_us"])
     if n < 4:
         raise BenchFormatError(f"{path}: {n} data rows; a fit needs at least 4")
@@ -170,12 +190,7 @@ def read_bluerobotics(path: str | os.PathLike, neutral: float = 1500.0) -> Bench
         if not np.any(arr[c] != 0):
             raise BenchFormatError(f"{path}: column {c!r}: 0 on every row: no point where "
                                    f"{what}, nothing to fit")
-    sign = np.sign(arr["pwm_us"] - neutral)
-    return BenchPoints(
-        name=os.path.splitext(os.path.basename(path))[0],
-        pwm=arr["pwm_us"], supply=vs, inflow=np.zeros(n),
-        omega=sign * arr["rpm"] * RPM, current=arr["current_A"], thrust=arr["force_kgf"] * KGF,
-    )
+    return arr
 
 
 def concat(points: Sequence[BenchPoints]) -> BenchPoints:
@@ -204,12 +219,12 @@ class Param(NamedTuple):
 
 
 def _value(p: Param, theta):
-    if p.transform == "log":
-        return p.initial * jnp.exp(theta)
-    if p.transform == "linear":
-        return p.initial + abs(p.initial) * theta
-    f0 = (p.initial - p.lower) / (p.upper - p.lower)
-    return p.lower + (p.upper - p.lower) * jax.nn.sigmoid(theta + math.log(f0 / (1.0 - f0)))
+    """p(theta) by :mod:`auvjax.transforms`, with theta = 0 the start for every transform (a
+    bounded value's theta is shifted by its start's logit)."""
+    if p.transform == "bounded":
+        shift = theta_start("bounded", p.initial, p.lower, p.upper)
+        return transform_value("bounded", theta + shift, p.initial, p.lower, p.upper)
+    return transform_value(p.transform, theta, p.initial, 0.0)
 
 
 def _dvalue(p: Param, theta) -> float:
@@ -447,7 +462,7 @@ def _fit_template(m: SteadyModel, template: Thruster, points) -> Thruster:
 def _least_squares(m: SteadyModel, template, rho, pts, sigma, theta0, max_iterations, progress):
     """(result, theta, r, J^T J) of Levenberg-Marquardt on the weighted residuals from
     theta0."""
-    from identification.optimize import levenberg_marquardt
+    from auvjax.optimize import levenberg_marquardt
 
     fn = _residual_fn(m, template, rho, pts, sigma)
     residual, jac = jax.jit(fn), jax.jit(jax.jacfwd(fn))

@@ -61,7 +61,7 @@ LAYERS = {
         "auvjax.inputs", "auvjax.timegrid",
         "auvjax.integrate", "auvjax.stepsize", "auvjax.postprocess", "auvjax.io", "auvjax.logfile",
         "auvjax.scenarios", "auvjax.stand", "auvjax.hull", "auvjax.metrics", "auvjax.plotting",
-        "auvjax.importing"),
+        "auvjax.importing", "auvjax.transforms", "auvjax.bfgs", "auvjax.optimize"),
     1: ("identification", "auvjax.design", "auvjax.export"),
     2: ("auvjax.studies",),
     3: ("auvjax.commands", "auvjax.cli"),

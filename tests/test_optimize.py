@@ -1,6 +1,6 @@
-"""The optimisers (identification.optimize) on small known problems, no simulator:
+"""The optimisers (auvjax.optimize, auvjax.bfgs) on small known problems, no simulator:
 Levenberg-Marquardt on Rosenbrock and next to a region where the model fails, BFGS through its
-host-callback adapter on a pytree."""
+adapter on a pytree."""
 
 import math
 
@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from identification.optimize import bfgs, levenberg_marquardt
+from auvjax.optimize import bfgs, levenberg_marquardt
 
 
 def _rosenbrock_residual(z):

@@ -1,28 +1,29 @@
-"""Optimisers for the fit, behind one small interface: BFGS (jax.scipy) and Levenberg-Marquardt.
+"""The optimisers, behind one small interface: Levenberg-Marquardt, BFGS and Adam.
 
-Both minimise the cost 1/2 |r(z)|^2 of a residual vector and return an :class:`OptimizeResult`
-(a NamedTuple with a status), whatever the backend:
+The fit (:mod:`identification`), the bench fit of a thruster, the design by gradient
+(:mod:`auvjax.design.gradient`) and the tank-test planner (:mod:`auvjax.design.experiment`)
+all minimise through this module; where a cost minimised is 1/2 |r(z)|^2 the result is an
+:class:`OptimizeResult` (a NamedTuple with a status), whatever the method:
 
-- :func:`bfgs` runs ``jax.scipy.optimize.minimize(method="BFGS")``. Its objective is a host
-  callback (``jax.pure_callback``, with a ``custom_vjp`` supplying the gradient the callback
-  computed), so the optimiser's own loop compiles in well under a second and every evaluation
-  reuses the problem's already-compiled value-and-gradient function. Values are normalised by
-  the number of residuals; a step into a parameter set where the simulation fails (non-finite
-  state, Euler singularity) returns cost +inf with a zero gradient, which the line search
-  rejects by shrinking the step. jax's BFGS runs its iterations inside one compiled loop, so
-  progress is reported per function evaluation (cost, gradient norm, step from the previous
-  evaluation).
 - :func:`levenberg_marquardt` is Gauss-Newton with Marquardt damping (Nielsen's update of the
-  damping, Madsen, Nielsen & Tingleff 2004, Alg. 3.16), written with jax.numpy on the normal
-  equations (J^T J + mu D) h = -J^T r, D = diag(J^T J). A step whose simulation fails, or that
-  does not lower the cost, is rejected and the damping raised, so no NaN ever enters the
-  iterate. Progress is reported per iteration.
+  damping, Madsen, Nielsen & Tingleff 2004, Alg. 3.16), a host loop on the normal equations
+  (J^T J + mu D) h = -J^T r, D = diag(J^T J). A step whose simulation fails, or that does not
+  lower the cost, is rejected and the damping raised, so no NaN ever enters the iterate.
+  Progress is reported per iteration.
+- :func:`minimize_bfgs` (:mod:`auvjax.bfgs`) is the BFGS of ``jax.scipy.optimize.minimize``
+  run on the host, for costs evaluated on the host (a compiled simulation called once per
+  evaluation); :func:`bfgs` is the fit's adapter around it (preconditioning, normalised cost,
+  failed simulations, the scaled-gradient test, progress per evaluation).
+- :class:`Adam` is Adam with a step that must lower the objective (accept or refuse).
 
-Convergence (both): the scaled gradient max_j |J_j^T r| / (|J_j| |r|) (MINPACK's gtol test,
-independent of parameter units) below ``gtol``, or a step below ``xtol`` (relative), or a relative
-cost decrease below ``ftol``. At a noise-weighted optimum with M residuals, a scaled gradient
-of 1e-6 leaves each value about 1e-6 sqrt(M) of its standard error from the exact minimum
-(well-conditioned case): 2e-4 standard errors for M = 5e4.
+Convergence (LM and :func:`bfgs`): the scaled gradient max_j |J_j^T r| / (|J_j| |r|) (MINPACK's
+gtol test, independent of parameter units) below ``gtol``, or a step below ``xtol`` (relative),
+or a relative cost decrease below ``ftol``. At a noise-weighted optimum with M residuals, a
+scaled gradient of 1e-6 leaves each value about 1e-6 sqrt(M) of its standard error from the
+exact minimum (well-conditioned case): 2e-4 standard errors for M = 5e4.
+
+Progress is a ``Callable[[str], None] | None``: one line of text per iteration or evaluation,
+silent when None.
 """
 
 from __future__ import annotations
@@ -34,17 +35,21 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import jax.scipy.optimize  # noqa: F401  (registers jax.scipy.optimize)
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from auvjax.bfgs import BFGS_STATUS, minimize_bfgs
+
 __all__ = [
     "OptimizeResult",
+    "Adam",
     "bfgs",
     "levenberg_marquardt",
     "scaled_gradient",
     "BFGS_STATUS",
 ]
+
+Progress = Callable[[str], None] | None
 
 
 class OptimizeResult(NamedTuple):
@@ -78,17 +83,6 @@ class OptimizeResult(NamedTuple):
     message: str
     history: tuple
     wall_time_s: float
-
-
-# jax.scipy.optimize BFGS status codes.
-BFGS_STATUS = {
-    0: "converged (gradient below gtol)",
-    1: "maximum number of iterations reached",
-    3: "line search: zoom failed (no further decrease found)",
-    4: "line search: saddle point",
-    5: "line search: maximum line-search iterations reached",
-    -1: "undefined",
-}
 
 
 def scaled_gradient(A, g, cost) -> float:
@@ -208,7 +202,7 @@ def levenberg_marquardt(
     time_limit: float = math.inf,
     stall: float | None = None,
     stall_window: int = 5,
-    progress: Callable | None = print,
+    progress: Progress = print,
 ) -> OptimizeResult:
     """Levenberg-Marquardt on a residual vector.
 
@@ -237,16 +231,33 @@ def levenberg_marquardt(
     """
     t_start = time.perf_counter()
     x = np.asarray(x0, dtype=np.float64)
-    ok, cost, A, g, sg = _lm_point(linearize, x)
-    n_eval, n_jac, history, it = 1, 1, [], 0
-    if not ok:
-        return OptimizeResult(x, math.inf, math.inf, math.inf, 0, n_eval, n_jac, False, 3,
+    point = _lm_point(linearize, x)
+    if not point[0]:
+        return OptimizeResult(x, math.inf, math.inf, math.inf, 0, 1, 1, False, 3,
                               "the simulation fails at the starting point", (),
                               time.perf_counter() - t_start)
+    if progress:
+        _, cost, _, g, sg = point
+        progress(_lm_line(0, cost, g, sg))
+    opts = dict(max_iterations=max_iterations, gtol=gtol, xtol=xtol, ftol=ftol,
+                time_limit=time_limit, stall=stall, stall_window=stall_window)
+    x, (_, cost, _, g, sg), it, n_eval, n_jac, history, stop = _lm_iterate(
+        residual, linearize, x, point, tau, t_start, progress, **opts)
+    status, message = stop or (1, f"maximum number of iterations ({max_iterations}) reached")
+    gn = float(np.max(np.abs(g))) if g.size else 0.0
+    return OptimizeResult(x, cost, gn, sg, it, n_eval, n_jac, status == 0, status, message,
+                          tuple(history), time.perf_counter() - t_start)
+
+
+def _lm_iterate(residual, linearize, x, point, tau, t_start, progress, *, max_iterations, gtol,
+                xtol, ftol, time_limit, stall, stall_window):
+    """The iterations of :func:`levenberg_marquardt` from x (``point``: its
+    :func:`_lm_point`): (x, its point, iterations, evaluations, linearisations, history,
+    (status, message) or None at the iteration limit)."""
+    _, cost, A, g, sg = point
+    n_eval, n_jac, history, it = 1, 1, [], 0
     mu, nu = tau, 2.0  # mu relative to D = diag(J^T J), which carries each parameter's scale
     d_scale = np.diag(A).copy()
-    if progress:
-        progress(_lm_line(0, cost, g, sg))
     stop = (0, f"converged: scaled gradient {sg:.2e} <= gtol {gtol:g}") if sg <= gtol else None
     while stop is None and it < max_iterations:
         if time.perf_counter() - t_start > time_limit:
@@ -262,7 +273,8 @@ def levenberg_marquardt(
                 progress(f"  LM stop: {stop[1]}")
             break
         decrease, x = cost - trial.cost, trial.x
-        ok, cost, A, g, sg = _lm_point(linearize, x)
+        point = _lm_point(linearize, x)
+        _, cost, A, g, sg = point
         n_jac, d_scale = n_jac + 1, np.maximum(d_scale, np.diag(A))
         history.append(dict(iteration=it, cost=cost, gradient_norm=float(np.max(np.abs(g))),
                             scaled_gradient=sg, step=trial.step, damping=mu,
@@ -271,15 +283,17 @@ def levenberg_marquardt(
             progress(_lm_line(it, cost, g, sg, trial))
         stop = _lm_converged(sg, decrease, cost, trial.step, x, history, gtol=gtol, ftol=ftol,
                              xtol=xtol, stall=stall, stall_window=stall_window)
-    status, message = stop or (1, f"maximum number of iterations ({max_iterations}) reached")
-    gn = float(np.max(np.abs(g))) if g.size else 0.0
-    return OptimizeResult(x, cost, gn, sg, it, n_eval, n_jac, status == 0, status, message,
-                          tuple(history), time.perf_counter() - t_start)
+    return x, (True, cost, A, g, sg), it, n_eval, n_jac, history, stop
+
+
+# ---- the fit's BFGS adapter -----------------------------------------------------------------
 
 
 class _BFGSHost:
-    """The host side of :func:`bfgs`: evaluates ``value_and_grad`` at y = d * z, records every
-    evaluation (the best point, its scaled gradient, the history) and reports progress."""
+    """The cost :func:`bfgs` hands :func:`minimize_bfgs`: ``value_and_grad`` at z = y / d,
+    every evaluation recorded (the best point, its scaled gradient, the history) and reported
+    as progress; the best point so far counts as converged when its scaled gradient is at most
+    gtol (with ``A`` in the info; without it the gradient test decides)."""
 
     def __init__(self, value_and_grad, d, scale, gtol, progress):
         self.value_and_grad, self.d, self.scale = value_and_grad, d, scale
@@ -292,7 +306,6 @@ class _BFGSHost:
         self.history = []
 
     def __call__(self, y):
-        n = self.d.size
         z = np.asarray(y, dtype=np.float64) / self.d
         cost, grad, ok, info = self.value_and_grad(z)
         self.n += 1
@@ -304,11 +317,10 @@ class _BFGSHost:
                     f"  BFGS eval {self.n:4d}: simulation failed (cost inf), step {step:.3e}"
                 )
             self.history.append(dict(evaluation=self.n, cost=math.inf, step=step))
-            return np.asarray(math.inf), np.zeros(n)
+            return math.inf, np.zeros(self.d.size), None
         sg = scaled_gradient(info["A"], grad, cost) if "A" in info else math.nan
         gnorm = float(np.max(np.abs(grad)))
         best = cost <= self.best
-        mark = " *" if best else ""
         if best:
             self.best, self.best_z, self.best_sg = cost, z, sg
         self.evals.append((z, sg))
@@ -316,45 +328,17 @@ class _BFGSHost:
                                  scaled_gradient=sg, step=step))
         if self.progress:
             self.progress(f"  BFGS eval {self.n:4d}: cost {cost:.8g}  |grad| {gnorm:.3e}  "
-                          f"scaled grad {sg:.2e}  step {step:.3e}{mark}")
-        if best and sg <= self.gtol:
-            self.done = z
-            return np.asarray(cost / self.scale), np.zeros(n)  # jax's |g| < its gtol: stop here
-        return np.asarray(cost / self.scale), np.asarray(grad / (self.scale * self.d))
-
-
-def _jax_bfgs(host, y0, *, max_iterations, gtol, line_search_iterations):
-    """``jax.scipy.optimize.minimize(method="BFGS")`` from y0 on the host's cost: a
-    ``pure_callback`` whose ``custom_vjp`` hands back the gradient the callback computed."""
-    n = y0.size
-    shapes = (jax.ShapeDtypeStruct((), jnp.float64), jax.ShapeDtypeStruct((n,), jnp.float64))
-
-    @jax.custom_vjp
-    def objective(z):
-        return jax.pure_callback(host, shapes, z)[0]
-
-    def fwd(z):
-        f, g = jax.pure_callback(host, shapes, z)
-        return f, g
-
-    def bwd(g, ct):
-        return (ct * g,)
-
-    objective.defvjp(fwd, bwd)
-
-    @jax.jit
-    def run(z0):
-        return jax.scipy.optimize.minimize(
-            objective, z0, method="BFGS",
-            options=dict(maxiter=max_iterations, gtol=gtol,
-                         line_search_maxiter=line_search_iterations),
-        )
-
-    return run(y0)
+                          f"scaled grad {sg:.2e}  step {step:.3e}{' *' if best else ''}")
+        stop = None
+        if "A" in info:
+            stop = bool(best and sg <= self.gtol)
+            if stop:
+                self.done = z
+        return cost / self.scale, np.asarray(grad / (self.scale * self.d)), stop
 
 
 def _bfgs_verdict(status_raw, f_final, sg, done, gtol, accept_scaled):
-    """(status, converged, message) of :class:`OptimizeResult` from jax's status code."""
+    """(status, converged, message) of :class:`OptimizeResult` from the BFGS status code."""
     if not math.isfinite(f_final):
         return 3, False, "the simulation fails at the starting point"
     if status_raw == 0 and done is not None:
@@ -379,28 +363,27 @@ def bfgs(
     precondition=None,
     line_search_iterations: int = 30,
     accept_scaled: float = 1e-5,
-    progress: Callable | None = print,
+    progress: Progress = print,
 ) -> OptimizeResult:
-    """BFGS from ``jax.scipy.optimize.minimize`` on a host-evaluated cost.
+    """BFGS (:func:`minimize_bfgs`) on a host-evaluated cost 1/2 |r|^2.
 
     Args:
         value_and_grad: ``z (n,) numpy -> (cost, gradient (n,), ok, info)``, cost = 1/2 |r|^2;
-            ``info`` is a dict that may hold ``A`` (J^T J, for the scaled gradient).
+            ``info`` is a dict that may hold ``A`` (J^T J, for the scaled gradient). Where the
+            simulation fails (not ok) the cost is +inf: the line search shrinks the step.
         x0: starting point: an array or any pytree of arrays (raveled, then unraveled).
         max_iterations: BFGS iterations.
         gtol: convergence when the scaled gradient (:func:`scaled_gradient`, needs ``A`` in
-            ``info``) of the best point so far is at most this: the callback then hands jax a
-            zero gradient, which ends its loop there. Without ``A`` it is jax's own test on the
-            max-norm of the gradient of cost / scale (in preconditioned units).
+            ``info``) of the best point so far is at most this. Without ``A`` it is the test
+            on the max-norm of the gradient of cost / scale (in preconditioned units).
         scale: the cost is divided by this (e.g. the number of residuals) so that gtol is
             a per-residual tolerance.
         precondition: optional d (n,) > 0: BFGS runs on y = d * x (flattened), so that with
             d_j = sqrt((J^T J)_jj) the cost has unit curvature along every axis at the start
-            (jax's BFGS always starts from the identity inverse Hessian; without this a
-            problem whose parameters differ in curvature by orders of magnitude starts with
-            steps that are far too long or too short).
-        line_search_iterations: jax's line search grows its first trial step by doubling; far
-            from the optimum (in preconditioned units) 10, its default, is too few.
+            (BFGS starts from the identity inverse Hessian: steps far too long or too short
+            where the curvatures differ by orders of magnitude).
+        line_search_iterations: the line search grows its first trial step by doubling; far
+            from the optimum (in preconditioned units) 10, jax's default, is too few.
         accept_scaled: when the line search stops for lack of decrease (usual at a float64
             minimum), the point counts as converged if its scaled gradient is below this.
         progress: one line of text per evaluation (None: silent).
@@ -410,30 +393,66 @@ def bfgs(
     """
     t_start = time.perf_counter()
     flat0, unravel = ravel_pytree(x0)
-    flat0 = jnp.asarray(flat0, jnp.float64)
-    n = flat0.size
+    flat0, n = np.asarray(flat0, np.float64), flat0.size
     d = np.ones(n) if precondition is None else np.asarray(precondition, np.float64).reshape(n)
     if not np.all(d > 0):
         raise ValueError("precondition must be positive")
     host = _BFGSHost(value_and_grad, d, scale, gtol, progress)
-    # Probe once whether the scaled gradient is available (it decides which test stops BFGS).
-    has_A = "A" in value_and_grad(np.asarray(flat0))[3]
-    res = _jax_bfgs(host, flat0 * jnp.asarray(d), max_iterations=max_iterations,
-                    gtol=1e-300 if has_A else gtol, line_search_iterations=line_search_iterations)
-    x = np.asarray(res.x) / d
-    f_final = float(res.fun) * scale
-    status_raw = int(res.status)
-    if status_raw not in (0, 1) and host.best_z is not None:
-        # jax's BFGS moves its iterate even when the line search fails, to a point it may
-        # never have evaluated: return the best point that was evaluated instead.
+    res = minimize_bfgs(host, flat0 * d, max_iterations=max_iterations, gtol=gtol,
+                        line_search_iterations=line_search_iterations)  # gtol: where no A
+    x, f_final = res.x / d, res.fun * scale
+    if res.status not in (0, 1) and host.best_z is not None:
+        # BFGS moves its iterate even when the line search fails, to a point it may never
+        # have evaluated: return the best point that was evaluated instead.
         x, f_final = host.best_z, host.best
     # Re-read the final point's diagnostics from the evaluation that produced it.
     sg = next((s for z, s in reversed(host.evals) if np.array_equal(z, x)), math.nan)
-    status, converged, message = _bfgs_verdict(status_raw, f_final, sg, host.done, gtol,
+    status, converged, message = _bfgs_verdict(res.status, f_final, sg, host.done, gtol,
                                                accept_scaled)
-    return OptimizeResult(
-        unravel(jnp.asarray(x)), f_final,
-        float(np.max(np.abs(np.asarray(res.jac) * d))) * scale, sg, int(res.nit),
-        int(res.nfev), int(res.njev), converged, status, message, tuple(host.history),
-        time.perf_counter() - t_start,
-    )
+    gn = float(np.max(np.abs(res.jac * d), initial=0.0)) * scale
+    return OptimizeResult(unravel(jnp.asarray(x)), f_final, gn, sg, res.nit, res.nfev, res.njev,
+                          converged, status, message, tuple(host.history),
+                          time.perf_counter() - t_start)
+
+
+# ---- Adam ---------------------------------------------------------------------------------
+
+
+class Adam:
+    """Adam (Kingma & Ba 2015; beta1 0.9, beta2 0.999, eps 1e-8) with a step that must lower
+    the objective: the caller tries :meth:`trial`, then :meth:`accept` it (the step size grows
+    by 1.2, up to ``lr_max``) or :meth:`refuse` it (the step size halves and the moments are
+    forgotten). The state persists between calls, so that block-coordinate descent can keep
+    one per block."""
+
+    def __init__(self, a, lr, lr_max=None):
+        self.a, self.lr = a, lr
+        self.lr_max = lr if lr_max is None else lr_max
+        self.m = jnp.zeros_like(a)
+        self.v = jnp.zeros_like(a)
+        self.i = 0
+
+    def trial(self, g):
+        """(the trial point, the moments it would leave)."""
+        b1, b2 = 0.9, 0.999
+        i = self.i + 1
+        m = b1 * self.m + (1 - b1) * g
+        v = b2 * self.v + (1 - b2) * g * g
+        mh = m / (1 - b1 ** i)
+        vh = v / (1 - b2 ** i)
+        return self.a - self.lr * mh / (jnp.sqrt(vh) + 1e-8), (m, v, i)
+
+    def accept(self, a, state) -> None:
+        self.a = a
+        self.m, self.v, self.i = state
+        self.lr = min(self.lr * 1.2, self.lr_max)
+
+    def refuse(self) -> None:
+        self.lr *= 0.5
+        # the moments too: a trial from the same point would otherwise repeat most of the
+        # refused direction (0.9 of the old momentum), which may point uphill whatever the
+        # step size; from fresh moments the first step is along -sign(gradient), a descent
+        # direction for a small enough step
+        self.m = jnp.zeros_like(self.a)
+        self.v = jnp.zeros_like(self.a)
+        self.i = 0
