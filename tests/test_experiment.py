@@ -20,6 +20,7 @@ from auvjax.cli import main
 from auvjax.design import experiment as ex
 from auvjax.design.planning import predict
 from auvjax.errors import UserError
+from auvjax.optimize import Adam
 from auvjax.scenarios import Scenario, load_scenario
 from auvjax.vehicle import get_value, set_values
 from identification.sensors import load_sensors
@@ -244,7 +245,7 @@ def test_criteria_and_relative_errors_on_a_known_information():
 def test_adam_step_grows_to_its_cap_and_halves_on_refusal():
     """A step that lowers the objective lets the next one be 1.2x longer, up to the cap (the
     planner's slow progress at a fixed 0.05 came from never growing); a refused one halves."""
-    opt = ex._Adam(jnp.zeros(3), 0.05, 0.4)
+    opt = Adam(jnp.zeros(3), 0.05, 0.4)
     lrs = []
     for _ in range(14):
         a, state = opt.trial(jnp.ones(3))
@@ -259,7 +260,7 @@ def test_adam_step_grows_to_its_cap_and_halves_on_refusal():
     a0 = opt.a
     a, _ = opt.trial(jnp.array([1.0, -2.0, 0.5]))
     np.testing.assert_allclose(np.asarray(a - a0), [-0.2, 0.2, -0.2], rtol=1e-6)
-    assert ex._Adam(jnp.zeros(3), 0.05).lr_max == 0.05  # no cap given: the first step's
+    assert Adam(jnp.zeros(3), 0.05).lr_max == 0.05  # no cap given: the first step's
 
 
 def test_tank_box_and_margins():

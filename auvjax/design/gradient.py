@@ -2,13 +2,13 @@
 
 The designer names design variables (each one or more tied field paths with bounds) and an
 objective of the trajectory; :func:`optimize` minimises it with BFGS
-(``jax.scipy.optimize.minimize``), which takes its gradient with ``jax.value_and_grad``; a
-custom VJP supplies the exact derivative of the whole RK4 rollout, computed in forward mode
-(one JVP per variable, see :func:`_forward_gradient` for why not reverse mode).
+(:func:`auvjax.bfgs.minimize_bfgs`, jax.scipy's algorithm on the host), given the exact
+derivative of the whole RK4 rollout, computed in forward mode (one JVP per variable, see
+:func:`_forward_gradient` for why not reverse mode) by a program compiled once.
 
 - **Bounds by reparameterisation**: a variable p in [lower, upper] is p = lower + (upper -
-  lower) sigmoid(z), and BFGS works on the unbounded z. The bounds are never crossed; an
-  optimum on a bound is approached, not reached.
+  lower) sigmoid(z) (:mod:`auvjax.transforms`' ``bounded``), and BFGS works on the unbounded
+  z. The bounds are never crossed; an optimum on a bound is approached, not reached.
 - **Smooth objectives**: the terms of :data:`TERMS` are means of squares or end values, not
   maxima, so that their gradients carry information from the whole run (a max has a
   gradient from one sample only). Each is scaled to a unit a designer reads (deg^2, cm^2, kJ),
@@ -34,9 +34,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.scipy.optimize import minimize
 
 from auvjax import state as st
+from auvjax.bfgs import BFGSResult, minimize_bfgs
 from auvjax.design.variants import (
     SweepError,
     field_targets,
@@ -47,6 +47,7 @@ from auvjax.errors import UserError
 from auvjax.integrate import OK, THETA_LIMIT_DEG, Trajectory, prepare_scenario, rollout
 from auvjax.metrics import motor_currents
 from auvjax.scenarios import Scenario
+from auvjax.transforms import theta_start, transform_value, values_and_derivatives
 from auvjax.vehicle import Vehicle, VehicleError, check_values, get_value, set_values
 
 __all__ = [
@@ -440,44 +441,26 @@ def optimize(
         raise DesignError(f"maxiter must be a whole number >= 1, got {maxiter!r}")
     prob = _problem(vehicle, scenario, variables, fn, theta_limit_deg)
     dtype = prob.args[0].dtype
-    lo = jnp.asarray([v.lower for v in variables], dtype)
-    hi = jnp.asarray([v.upper for v in variables], dtype)
+    lo = np.asarray(jnp.asarray([v.lower for v in variables], dtype))
+    hi = np.asarray(jnp.asarray([v.upper for v in variables], dtype))
     p_init = np.asarray([v.initial for v in variables], np.float64)
-    u = (p_init - np.asarray(lo)) / np.asarray(hi - lo)
-    z0 = jnp.asarray(np.log(u / (1.0 - u)), dtype)
-
-    d = len(variables)
-    statics = prob._statics()
     args = (vehicle, *prob.args)
-    # The objective and its gradient are compiled once, ahead of time, and BFGS reaches them
-    # through a host callback: traced inline, the rollout would be compiled once per place
-    # BFGS and its line search evaluate (four), several times the compile time.
+    # The objective and its gradient are compiled once, ahead of time, and BFGS, on the host,
+    # calls them per evaluation.
     t_c = time.perf_counter()
-    evaluate = _value_and_grad.lower(jnp.asarray(p_init, dtype), *args, **statics).compile()
+    evaluate = _value_and_grad.lower(jnp.asarray(p_init, dtype), *args,
+                                     **prob._statics()).compile()
     compile_s = time.perf_counter() - t_c
     J0 = _starting_value(evaluate, jnp.asarray(p_init, dtype), args)
     history: list[list[float]] = []
     host = _host_objective(evaluate, args, dtype, variables, progress, history)
-    lo_c, hi_c = np.asarray(lo), np.asarray(hi)
-    res = _bfgs(host, (jax.ShapeDtypeStruct((), dtype), jax.ShapeDtypeStruct((d,), dtype)),
-                lo_c, hi_c, J0, z0, maxiter, gtol)
-    p_final = np.asarray(lo_c + (hi_c - lo_c) * jax.nn.sigmoid(np.asarray(res.x)), np.float64)
+    res = _bfgs(host, lo, hi, J0, p_init, maxiter, gtol)
+    p_final = np.asarray(transform_value("bounded", res.x, None, lo, hi), np.float64)
     J_final, _, code = evaluate(jnp.asarray(p_final, dtype), *args)
-    J_final, code = float(J_final), int(code)
     hist = np.asarray(history, np.float64).reshape(-1, len(variables) + 1)
     return DesignResult(
-        variables,
-        p_final,
-        p_init,
-        J_final,
-        float(J0),
-        code,
-        bool(res.success),
-        int(res.nit),
-        int(res.nfev),
-        hist,
-        time.perf_counter() - t0,
-        compile_s,
+        variables, p_final, p_init, float(J_final), float(J0), int(code), bool(res.success),
+        int(res.nit), int(res.nfev), hist, time.perf_counter() - t0, compile_s,
         design_vehicle(vehicle, variables, jnp.asarray(p_final, dtype)),
     )
 
@@ -500,8 +483,8 @@ def _starting_value(evaluate, p_init, args) -> float:
 
 
 def _host_objective(evaluate, args, dtype, variables, progress, history: list):
-    """``host(p) -> (J, dJ/dp)`` (the compiled ``evaluate``) for BFGS's callback: each
-    evaluation appended to ``history`` and reported as ``progress`` asks."""
+    """``host(p) -> (J, dJ/dp)`` (the compiled ``evaluate``) for BFGS: each evaluation
+    appended to ``history`` and reported as ``progress`` asks."""
 
     def host(p):
         J, g, _ = evaluate(jnp.asarray(p, dtype), *args)
@@ -520,36 +503,19 @@ def _host_objective(evaluate, args, dtype, variables, progress, history: list):
     return host
 
 
-def _bfgs(host, shapes, lo_c, hi_c, J0: float, z0, maxiter: int, gtol: float):
-    """BFGS (``jax.scipy.optimize.minimize``) on z, p = lo + (hi - lo) sigmoid(z), of
-    host(p)[0] / J0; its result."""
-
-    # BFGS asks jax.value_and_grad for the gradient; the custom VJP hands it the one the host
-    # computed (forward-mode JVPs, see _forward_gradient).
-    @jax.custom_vjp
-    def J_of(p):
-        return jax.pure_callback(host, shapes, p)[0]
-
-    def J_fwd(p):
-        return jax.pure_callback(host, shapes, p)
-
-    def J_bwd(g, ct):
-        return (ct * g,)
-
-    J_of.defvjp(J_fwd, J_bwd)
+def _bfgs(host, lo, hi, J0: float, p_init, maxiter: int, gtol: float) -> BFGSResult:
+    """BFGS on z, p = lo + (hi - lo) sigmoid(z), of host(p)[0] / J0, from the start's z: its
+    result. The chain rule on the host: dJ/dz = dJ/dp dp/dz."""
+    z0 = np.asarray([theta_start("bounded", p, a, b) for p, a, b in zip(p_init, lo, hi,
+                                                                        strict=True)])
+    z0 = np.asarray(z0.astype(lo.dtype), np.float64)
 
     def scaled(z):
-        return J_of(lo_c + (hi_c - lo_c) * jax.nn.sigmoid(z)) / J0
+        p, dp = values_and_derivatives("bounded", z, None, lo, hi)
+        J, g = host(np.asarray(p))
+        return J / J0, np.asarray(g / J0 * np.asarray(dp)), None
 
-    # The BFGS loop itself is tiny: it runs on a CPU device whatever the backend, so that
-    # the callback can launch the rollout on the default device while it waits.
-    cpu = jax.devices("cpu")[0]
-    run = jax.jit(
-        lambda z: minimize(scaled, z, method="BFGS", options=dict(maxiter=maxiter, gtol=gtol))
-    )
-    res = run(jax.device_put(z0, cpu))
-    jax.block_until_ready(res.x)
-    return res
+    return minimize_bfgs(scaled, z0, max_iterations=maxiter, gtol=gtol)
 
 
 class GridResult(NamedTuple):

@@ -107,14 +107,7 @@ def predict(vehicle: Vehicle, scenarios: Sequence[Scenario], free, suite: Mappin
             raise UserError(f"sensor {name}: noise 0 gives an infinite weight; give its "
                             "standard deviation")
     space = ParameterSpace(vehicle, free, tie=tie, transforms=transforms)
-    with tempfile.TemporaryDirectory() as tmp:
-        logs = []
-        for i, sc in enumerate(scenarios):
-            cols, meta, order = make_free_log(vehicle, sc, seed=i, sensors=suite, rate=rate,
-                                              dt=dt, gaps=0, noise_scale=0.0)
-            path = Path(tmp) / f"{i:02d}-{sc.name}.csv"
-            write_log(path, cols, meta, order)
-            logs.append(read_log(path, vehicle))
+    logs = _simulated_logs(vehicle, scenarios, suite, rate, dt)
     settings = Settings(dt=fit_dt, method=fit_method, free_initial=tuple(free_initial))
     prob = FitProblem(vehicle, logs, space, settings)
     sensors = expand_sensors(suite, range(vehicle.n_thrusters))
@@ -133,19 +126,37 @@ def predict(vehicle: Vehicle, scenarios: Sequence[Scenario], free, suite: Mappin
     estimates = tuple(estimates)
     alone = tuple(_alone(A, i, P, values[i], dvalue[i]) for i in range(P))
     finite = bool(np.all(np.isfinite(cov_p)))
-    if finite:
-        sign, logdet_cov = np.linalg.slogdet(cov_p)
-        log_det = -float(logdet_cov) if sign > 0 else -math.inf
-    else:
-        log_det = -math.inf
     return Prediction(
-        estimates=estimates, correlation=corr, log_det=log_det,
+        estimates=estimates, correlation=corr, log_det=_log_det_information(cov_p),
         trace_cov=float(np.trace(cov_p)) if finite else math.inf,
         worst_rse=max(e.relative_std_error for e in estimates),
         samples=int(sum(int(np.count_nonzero(~np.isnan(y))) for lg in logs
                         for y in lg.channels.values())),
         duration=float(sum(sc.duration for sc in scenarios)), dt=fit_dt, method=fit_method,
         alone=alone, notes=tuple(notes))
+
+
+def _log_det_information(cov_p: np.ndarray) -> float:
+    """log det of the information, -log det of the covariance (-inf where not finite or not
+    positive definite)."""
+    if not np.all(np.isfinite(cov_p)):
+        return -math.inf
+    sign, logdet_cov = np.linalg.slogdet(cov_p)
+    return -float(logdet_cov) if sign > 0 else -math.inf
+
+
+def _simulated_logs(vehicle: Vehicle, scenarios, suite, rate: float, dt: float) -> list:
+    """Noise-free logs of the scenarios as ``suite`` samples them, written and read back as
+    the fit reads a log (so the information is the fit's own)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        logs = []
+        for i, sc in enumerate(scenarios):
+            cols, meta, order = make_free_log(vehicle, sc, seed=i, sensors=suite, rate=rate,
+                                              dt=dt, gaps=0, noise_scale=0.0)
+            path = Path(tmp) / f"{i:02d}-{sc.name}.csv"
+            write_log(path, cols, meta, order)
+            logs.append(read_log(path, vehicle))
+    return logs
 
 
 def _alone(A: np.ndarray, i: int, P: int, value: float, dvalue: float) -> float:
