@@ -17,7 +17,9 @@ import pytest
 from auvjax import load_vehicle
 from auvjax import state as st
 from auvjax.cli import main
+from auvjax.commands.plan import flag_names
 from auvjax.design import experiment as ex
+from auvjax.design.plan_errors import PlanInputError
 from auvjax.design.planning import predict
 from auvjax.errors import UserError
 from auvjax.optimize import Adam
@@ -292,7 +294,9 @@ def test_depth_range_narrows_the_box_and_is_checked():
     assert v.max() == pytest.approx(0.2)
     for depth, what in [("1", "SHALLOWEST,DEEPEST"), ("2,1", "shallowest < deepest"),
                         ("1,5", "<= the tank's depth 4"), ("2.5,3", "start depth 2 m")]:
-        with pytest.raises(UserError, match=f"--depth.*{what}"):
+        with pytest.raises(UserError, match=f"--depth.*{what}"), flag_names():
+            ex.parse_tank("20x8x4", depth=depth)
+        with pytest.raises(PlanInputError, match=f"^depth_range .*{what}"):  # the field's name
             ex.parse_tank("20x8x4", depth=depth)
 
 
@@ -338,7 +342,9 @@ def test_rest_knots_are_zero_and_checked():
     assert np.all((Wf @ v)[600:] == 0.0)  # 0 V from t = 6 s on
     assert ex.InputGrid(10.0, 2.0, 12.0, 3).free_knots.sum() == 5
     for rest in (3.0, 10.0, -2.0, 8.0):  # 8: the knots at 2 s and on all at rest
-        with pytest.raises(UserError, match="--rest"):
+        with pytest.raises(UserError, match="--rest"), flag_names():
+            ex.InputGrid(10.0, 2.0, 12.0, 3, rest=rest).check()
+        with pytest.raises(PlanInputError, match="^rest .* whole number of knot_dt "):
             ex.InputGrid(10.0, 2.0, 12.0, 3, rest=rest).check()
 
 
@@ -423,7 +429,9 @@ def test_settings_and_grid_are_checked():
         ex.PlanSettings(corr_aim=1.0).check()
     with pytest.raises(UserError, match="slack"):
         ex.PlanSettings(slack=-0.1).check()
-    with pytest.raises(UserError, match="knot-dt"):
+    with pytest.raises(UserError, match="knot-dt"), flag_names():
+        ex.InputGrid(30.0, 7.0, 12.0, 3).check()
+    with pytest.raises(PlanInputError, match="^knot_dt 7 s does not divide"):
         ex.InputGrid(30.0, 7.0, 12.0, 3).check()
     with pytest.raises(UserError, match="vmax"):
         ex.InputGrid(30.0, 2.5, 0.0, 3).check()

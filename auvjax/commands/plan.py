@@ -25,6 +25,7 @@ error). :mod:`auvjax.design.planning` says how.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -140,7 +141,31 @@ def run(args: argparse.Namespace) -> int:
     if not (0 < args.rse_threshold and math.isfinite(args.rse_threshold)
             and 0 < args.corr_threshold <= 1):
         raise UserError("--rse-threshold must be > 0 and --corr-threshold in (0, 1]")
-    return _evaluate(args) if args.evaluate is not None else _plan(args)
+    with flag_names():
+        return _evaluate(args) if args.evaluate is not None else _plan(args)
+
+
+# The planner's settings (auvjax.design.plan_errors.FIELDS) as this command's flags set them.
+PLAN_FLAGS = {"tank": "--tank", "margin": "--tank-margin", "depth_range": "--depth",
+              "start": "--start", "knot_dt": "--knot-dt", "duration": "--duration",
+              "vmax": "--vmax", "rest": "--rest", "suite": "--sensors",
+              "criterion": "--criterion", "runs": "--runs", "starts": "--starts",
+              "iterations": "--iterations", "rest_tolerance": "--rest-tolerance",
+              "attitude_limit_deg": "--attitude-limit", "robust": "--robust",
+              "spread": "--spread"}
+
+
+@contextlib.contextmanager
+def flag_names():
+    """Re-raise a planning input's error (which names the library's fields) naming the flags
+    of :data:`PLAN_FLAGS` instead: what the user of ``auvjax plan`` set."""
+    from auvjax.design.plan_errors import PlanInputError
+    from auvjax.errors import UserError
+
+    try:
+        yield
+    except PlanInputError as exc:
+        raise UserError(exc.render(PLAN_FLAGS)) from None
 
 
 def _suite(args, vehicle):

@@ -25,7 +25,7 @@ import numpy as np
 
 from auvjax import integrate, timegrid
 from auvjax import state as st
-from auvjax.errors import UserError
+from auvjax.design.plan_errors import PlanInputError
 from auvjax.vehicle import Vehicle
 from identification.objective import FreeModel
 from identification.parameters import ParameterSpace
@@ -71,25 +71,25 @@ class InputGrid:
 
     def check(self) -> None:
         if not (math.isfinite(self.knot_dt) and self.knot_dt > 0):
-            raise UserError(f"--knot-dt must be a positive number of seconds, got "
-                            f"{self.knot_dt!r}")
+            raise PlanInputError(f"{{knot_dt}} must be a positive number of seconds, got "
+                                 f"{self.knot_dt!r}")
         if not (math.isfinite(self.duration) and 0 < self.duration / 0.01 < timegrid.MAX_STEPS):
-            raise UserError(f"--duration {self.duration:g} s: must be a positive number of "
-                            f"seconds, not more than {timegrid.MAX_STEPS:.0e} of the planner's "
-                            "0.01 s steps")
+            raise PlanInputError(f"{{duration}} {self.duration:g} s: must be a positive number of "
+                                 f"seconds, not more than {timegrid.MAX_STEPS:.0e} of the "
+                                 "planner's 0.01 s steps")
         n = self.duration / self.knot_dt
         if not (abs(n - round(n)) < 1e-9 * max(n, 1) and round(n) >= 1):
-            raise UserError(f"--knot-dt {self.knot_dt:g} s does not divide the run's "
-                            f"{self.duration:g} s into a whole number of intervals")
+            raise PlanInputError(f"{{knot_dt}} {self.knot_dt:g} s does not divide the run's "
+                                 f"{self.duration:g} s into a whole number of intervals")
         if not (math.isfinite(self.vmax) and self.vmax > 0):
-            raise UserError(f"--vmax must be a positive voltage, got {self.vmax!r}")
+            raise PlanInputError(f"{{vmax}} must be a positive voltage, got {self.vmax!r}")
         k = self.rest / self.knot_dt
         # a free knot needs duration - rest > knot_dt (a knot strictly inside)
         if not (math.isfinite(self.rest) and 0 <= self.rest < self.duration - self.knot_dt
                 - 1e-9 * self.duration and abs(k - round(k)) < 1e-9 * max(k, 1)):
-            raise UserError(f"--rest {self.rest:g} s: must be a whole number of --knot-dt "
-                            f"({self.knot_dt:g} s) intervals, >= 0 and leaving at least one "
-                            f"free knot in the {self.duration:g} s run")
+            raise PlanInputError(f"{{rest}} {self.rest:g} s: must be a whole number of {{knot_dt}} "
+                                 f"({self.knot_dt:g} s) intervals, >= 0 and leaving at least one "
+                                 f"free knot in the {self.duration:g} s run")
 
     def volts(self, a):
         """Knot voltages (K, n) from the free values a (K - 1, n)."""
@@ -144,11 +144,11 @@ class ExperimentModel:
         self.channels = [c for c in sensors if c in avail]
         unknown = [c for c in sensors if c not in avail]
         if unknown:
-            raise UserError(f"--sensors: channel(s) {', '.join(unknown)} cannot be predicted "
-                            "for a free run")
+            raise PlanInputError(f"{{suite}}: channel(s) {', '.join(unknown)} cannot be predicted "
+                                 "for a free run")
         if not self.grid.knot_dt >= self.dt * (1 - 1e-9):
-            raise UserError(f"--knot-dt {self.grid.knot_dt:g} s: must be at least the planner's "
-                            f"step, {self.dt:g} s")
+            raise PlanInputError(f"{{knot_dt}} {self.grid.knot_dt:g} s: must be at least the "
+                                 f"planner's step, {self.dt:g} s")
         steps = int(round(self.duration / self.dt))
         self.n_steps = steps
         # weights (C, T): 1/sigma at the samples each sensor takes, 0 elsewhere
@@ -157,8 +157,8 @@ class ExperimentModel:
         for i, c in enumerate(self.channels):
             stride = 1.0 / (sensors[c].rate * self.dt)  # steps between two samples
             if abs(stride - round(stride)) > 1e-9 or round(stride) < 1:
-                raise UserError(f"--sensors: {c} at {sensors[c].rate:g} Hz is not sampled on "
-                                f"the {self.dt:g} s step")
+                raise PlanInputError(f"{{suite}}: {c} at {sensors[c].rate:g} Hz is not sampled on "
+                                     f"the {self.dt:g} s step")
             w[i, ::round(stride)] = 1.0 / sensors[c].noise
         self.weights = jnp.asarray(w)
         self.times = t

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax.design.criteria import CRITERIA, criterion_value, verdict_excess
+from auvjax.design.plan_errors import PlanInputError
 from auvjax.design.plan_model import ExperimentModel, coefficient_draws
 from auvjax.design.tank import Tank, constraint_penalty, end_rest_penalty
 from auvjax.errors import UserError
@@ -92,14 +93,14 @@ class PlanSettings:
 
     def check(self) -> None:
         if self.criterion not in CRITERIA:
-            raise UserError(f"--criterion {self.criterion!r}: expected one of "
-                            f"{', '.join(CRITERIA)}")
+            raise PlanInputError(f"{{criterion}} {self.criterion!r}: expected one of "
+                                 f"{', '.join(CRITERIA)}")
         for name in ("runs", "starts"):
             if getattr(self, name) < 1:
-                raise UserError(f"--{name}: must be at least 1, got {getattr(self, name)}")
+                raise PlanInputError(f"{{{name}}}: must be at least 1, got {getattr(self, name)}")
         if self.iterations < 0:
-            raise UserError(f"--iterations: must be >= 0 (0: the best random start), got "
-                            f"{self.iterations}")
+            raise PlanInputError(f"{{iterations}}: must be >= 0 (0: the best random start), got "
+                                 f"{self.iterations}")
         if not 0 < self.learning_rate <= self.max_learning_rate:
             raise UserError(f"learning rates: need 0 < learning_rate <= max_learning_rate, got "
                             f"{self.learning_rate!r} and {self.max_learning_rate!r}")
@@ -108,21 +109,21 @@ class PlanSettings:
                             f"0 < corr_aim < 1, got {self.verdict_weight!r}, "
                             f"{self.rse_aim!r}, {self.corr_aim!r}")
         if not self.rest_tolerance > 0:
-            raise UserError(f"--rest-tolerance must be > 0 (m/s and rad/s), got "
-                            f"{self.rest_tolerance!r}")
+            raise PlanInputError(f"{{rest_tolerance}} must be > 0 (m/s and rad/s), got "
+                                 f"{self.rest_tolerance!r}")
         if not 0 < self.attitude_limit_deg < 89:
-            raise UserError(f"--attitude-limit must be in (0, 89) deg, got "
-                            f"{self.attitude_limit_deg!r}")
+            raise PlanInputError(f"{{attitude_limit_deg}} must be in (0, 89) deg, got "
+                                 f"{self.attitude_limit_deg!r}")
         if not self.attitude_limit_deg > self.slack_deg:
-            raise UserError(f"--attitude-limit {self.attitude_limit_deg:g} deg: must be above the "
-                            f"attitude penalty's slack, {self.slack_deg:g} deg")
+            raise PlanInputError(f"{{attitude_limit_deg}} {self.attitude_limit_deg:g} deg: must be "
+                                 f"above the attitude penalty's slack, {self.slack_deg:g} deg")
         if not (0 <= self.slack and 0 <= self.slack_deg):
             raise UserError(f"penalty slack must be >= 0, got "
                             f"{self.slack!r} m and {self.slack_deg!r} deg")
         if self.robust < 0 or self.constraint_draws < 0:
-            raise UserError("--robust and the constraint draws must be >= 0")
+            raise PlanInputError("{robust} and the constraint draws must be >= 0")
         if not 0 <= self.spread < 1:
-            raise UserError(f"--spread must be in [0, 1), got {self.spread!r}")
+            raise PlanInputError(f"{{spread}} must be in [0, 1), got {self.spread!r}")
 
 
 class DesignObjective:

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax import state as st
-from auvjax.errors import UserError
+from auvjax.design.plan_errors import PlanInputError
 
 __all__ = ["Tank", "TANK_MAX_M", "parse_tank", "path_margins", "violation", "constraint_penalty",
            "end_rest_penalty"]
@@ -69,25 +69,26 @@ class Tank:
         for name in ("length", "width", "depth"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0 < v <= TANK_MAX_M):
-                raise UserError(f"--tank: {name} must be a positive number of metres, at most "
-                                f"{TANK_MAX_M:g} (a tank, a lake's test area), got {v!r}")
+                raise PlanInputError(f"{{tank}}: {name} must be a positive number of metres, at "
+                                     f"most {TANK_MAX_M:g} (a tank, a lake's test area), got "
+                                     f"{v!r}")
         if not (math.isfinite(self.margin) and self.margin >= 0):
-            raise UserError(f"--tank-margin must be >= 0, got {self.margin!r}")
+            raise PlanInputError(f"{{margin}} must be >= 0, got {self.margin!r}")
         if self.depth_range is not None:
             d0, d1 = self.depth_range
             if not (math.isfinite(d0) and math.isfinite(d1) and 0 <= d0 < d1 <= self.depth):
-                raise UserError(f"--depth {d0:g},{d1:g}: need 0 <= shallowest < deepest <= the "
-                                f"tank's depth {self.depth:g} m")
+                raise PlanInputError(f"{{depth_range}} {d0:g},{d1:g}: need 0 <= shallowest < "
+                                     f"deepest <= the tank's depth {self.depth:g} m")
             z = self.start_point()[2]
             if not d0 < z < d1:
-                raise UserError(f"--depth {d0:g},{d1:g}: the start depth {z:g} m is outside "
-                                "it (--start X,Y,Z)")
+                raise PlanInputError(f"{{depth_range}} {d0:g},{d1:g}: the start depth {z:g} m is "
+                                     "outside it ({start} X,Y,Z)")
         lo, hi = self.box().T
         if np.any(lo >= 0) or np.any(hi <= 0):
             s = self.start_point()
-            raise UserError(f"--start {s[0]:g},{s[1]:g},{s[2]:g}: closer than the margin "
-                            f"{self.margin:g} m to a wall, the floor or the surface of the "
-                            f"{self.length:g} x {self.width:g} x {self.depth:g} m tank")
+            raise PlanInputError(f"{{start}} {s[0]:g},{s[1]:g},{s[2]:g}: closer than the margin "
+                                 f"{self.margin:g} m to a wall, the floor or the surface of the "
+                                 f"{self.length:g} x {self.width:g} x {self.depth:g} m tank")
 
 
 TANK_MAX_M = 1e5  # the largest tank side [m]: 100 km, any test area (1e308 is a typo)
@@ -108,13 +109,15 @@ def parse_tank(text: str, start: str | None = None, margin: float = 0.5,
     range -> :class:`Tank` (checked)."""
     dims = _numbers(text.lower().replace(" ", ""), "x", 3)
     if dims is None:
-        raise UserError(f"--tank {text!r}: expected LENGTHxWIDTHxDEPTH in metres, e.g. 20x8x4")
+        raise PlanInputError(f"{{tank}} {text!r}: expected LENGTHxWIDTHxDEPTH in metres, e.g. "
+                             "20x8x4")
     st_pt = None if start is None else _numbers(start, ",", 3)
     if start is not None and (st_pt is None or not all(math.isfinite(v) for v in st_pt)):
-        raise UserError(f"--start {start!r}: expected X,Y,Z in metres")
+        raise PlanInputError(f"{{start}} {start!r}: expected X,Y,Z in metres")
     rng = None if depth is None else _numbers(depth, ",", 2)
     if depth is not None and rng is None:
-        raise UserError(f"--depth {depth!r}: expected SHALLOWEST,DEEPEST in metres, e.g. 1,3")
+        raise PlanInputError(f"{{depth_range}} {depth!r}: expected SHALLOWEST,DEEPEST in metres, "
+                             "e.g. 1,3")
     tank = Tank(*dims, start=st_pt, margin=float(margin), depth_range=rng)
     tank.check()
     return tank
