@@ -121,34 +121,63 @@ class _Trial(NamedTuple):
     stop: tuple | None  # (status, message) when no step was accepted
 
 
-def _damped_trial(residual, x, A, g, cost, mu, nu, d_scale, xtol) -> _Trial:
+class _Rule(NamedTuple):
+    """How :func:`_damped_trial` damps and steps (:func:`levenberg_marquardt`'s options)."""
+
+    damping: str  # "nielsen" or "fixed"
+    project: Callable | None  # maps a trial point into the feasible set
+    budget: float  # residual evaluations left
+
+
+def _step(A, g, mu, d_scale, damping: str):
+    """(h, predicted decrease) of the damped normal equations: Nielsen's damping solves them
+    compiled, with D floored (:func:`_damped_step`); the fixed rule on the host, unfloored."""
+    if damping == "fixed":
+        return np.linalg.solve(A + mu * np.diag(d_scale), -g), math.nan
+    h, predicted = _damped_step(jnp.asarray(A), jnp.asarray(g), mu, jnp.asarray(d_scale))
+    return np.asarray(h), float(predicted)
+
+
+def _damped_trial(residual, x, A, g, cost, mu, nu, d_scale, xtol, rule: _Rule) -> _Trial:
     """Steps of growing damping from x until one lowers the cost (Nielsen's update: on success
     mu shrinks by max(1/3, 1 - (2 rho - 1)^3) and nu resets to 2; on failure, a failed
-    simulation included, mu grows by nu and nu doubles), a step below ``xtol`` (converged),
-    or damping beyond 1e16 / 30 rejections (no progress)."""
+    simulation included, mu grows by nu and nu doubles; the fixed rule: mu / 3 on success,
+    x 4 on failure), a step below ``xtol`` (converged), damping beyond 1e16 / 30 rejections
+    (no progress), or no evaluations left (the limit). Each trial point is ``rule.project``ed
+    first, where given."""
     rejected = evaluations = 0
+    hnorm = 0.0
+    fixed = rule.damping == "fixed"
     while True:
-        h, predicted = _damped_step(jnp.asarray(A), jnp.asarray(g), mu, jnp.asarray(d_scale))
-        h = np.asarray(h)
-        predicted = float(predicted)
+        if evaluations >= rule.budget:
+            return _Trial(None, cost, hnorm, rejected, evaluations, mu, nu,
+                          (1, "evaluation limit reached"))
+        h, predicted = _step(A, g, mu, d_scale, rule.damping)
         hnorm = float(np.linalg.norm(h))
         if hnorm <= xtol * (float(np.linalg.norm(x)) + xtol):
             return _Trial(None, cost, hnorm, rejected, evaluations, mu, nu,
                           (0, f"converged: step {hnorm:.2e} below xtol"))
-        x_new = x + h
+        x_new = x + h if rule.project is None else rule.project(x + h)
         r_new, ok_new = residual(x_new)
         evaluations += 1
         cost_new = 0.5 * float(jnp.sum(r_new * r_new)) if ok_new else math.inf
         rho = (cost - cost_new) / predicted if predicted > 0 and ok_new else -1.0
-        if ok_new and math.isfinite(cost_new) and rho > 0:
-            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+        if ok_new and math.isfinite(cost_new) and (cost_new < cost if fixed else rho > 0):
+            mu = mu / 3.0 if fixed else mu * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             return _Trial(x_new, cost_new, hnorm, rejected, evaluations, mu, 2.0, None)
         rejected += 1
-        mu *= nu
-        nu *= 2.0
+        mu, nu = (mu * 4.0, nu) if fixed else (mu * nu, nu * 2.0)
         if mu > 1e16 or rejected > 30:
             return _Trial(None, cost, hnorm, rejected, evaluations, mu, nu,
                           (2, "damping grew without a cost decrease (no progress)"))
+
+
+def _scaling(damping: str, A, d_prev=None):
+    """The damping's D = diag(d): Nielsen's the largest (J^T J)_jj seen so far (MINPACK), the
+    fixed rule's diag(J^T J) here plus 1e-12 of its trace."""
+    if damping == "fixed":
+        return np.diag(A) + 1e-12 * np.trace(A)
+    return np.diag(A).copy() if d_prev is None else np.maximum(d_prev, np.diag(A))
 
 
 def _lm_converged(sg, decrease, cost, hnorm, x, history, *, gtol, ftol, xtol, stall,
@@ -182,34 +211,31 @@ def _lm_line(it, cost, g, sg, trial: _Trial | None = None) -> str:
 
 
 def _lm_point(linearize, x):
-    """(ok, cost, A, g, scaled gradient) at x, A and g as numpy (meaningless where not ok)."""
+    """(ok, cost, A, g, scaled gradient, max |r|) at x, A and g as numpy (meaningless where
+    not ok)."""
     r, ok, A, g = linearize(x)
     cost = 0.5 * float(jnp.sum(r * r))
     A, g = np.asarray(A), np.asarray(g)
-    return ok, cost, A, g, scaled_gradient(A, g, cost)
+    rmax = float(np.max(np.abs(np.asarray(r)), initial=0.0))
+    return ok, cost, A, g, scaled_gradient(A, g, cost), rmax
 
 
 def levenberg_marquardt(
-    residual: Callable,
-    linearize: Callable,
-    x0,
-    *,
-    max_iterations: int = 50,
-    gtol: float = 1e-6,
-    xtol: float = 1e-10,
-    ftol: float = 1e-12,
-    tau: float = 1e-3,
-    time_limit: float = math.inf,
-    stall: float | None = None,
-    stall_window: int = 5,
-    progress: Progress = print,
+    residual: Callable, linearize: Callable, x0, *, max_iterations: int = 50,
+    gtol: float = 1e-6, xtol: float = 1e-10, ftol: float = 1e-12, tau: float = 1e-3,
+    time_limit: float = math.inf, stall: float | None = None, stall_window: int = 5,
+    damping: str = "nielsen", project: Callable | None = None, rtol: float = 0.0,
+    max_evaluations: float = math.inf, progress: Progress = print,
 ) -> OptimizeResult:
     """Levenberg-Marquardt on a residual vector.
 
     The damping is scaled as in MINPACK (Moré 1978): D = diag(d) with d_j the largest
     (J^T J)_jj seen so far, so a parameter whose sensitivity fades along the way (a drag
     coefficient driven towards 0 in log space, say) keeps the step length it had, instead of
-    being given an ever longer one.
+    being given an ever longer one. ``damping="fixed"`` is the simpler rule the planner's
+    braking correction uses (:meth:`auvjax.design.plan_objective.DesignObjective.settle`):
+    mu / 3 after a step that lowers the cost, x 4 after one that does not, D = diag(J^T J)
+    at the current point plus 1e-12 of its trace.
 
     Args:
         residual: ``z -> (r, ok)``: residuals (M,) and whether the simulation succeeded.
@@ -224,6 +250,10 @@ def levenberg_marquardt(
             is statistically at its optimum: what is left of the descent is a creep along
             directions the data barely see.
         tau: initial damping mu (relative to D = diag(J^T J)).
+        damping: ``"nielsen"`` (above) or ``"fixed"``.
+        project: maps each trial point into the feasible set (a box: ``np.clip``), or None.
+        rtol: converged when max |r| <= rtol (an absolute tolerance on the residuals).
+        max_evaluations: trial steps (residual evaluations after the start) at most.
         progress: called with one line of text per iteration (None: silent).
 
     Returns:
@@ -237,34 +267,37 @@ def levenberg_marquardt(
                               "the simulation fails at the starting point", (),
                               time.perf_counter() - t_start)
     if progress:
-        _, cost, _, g, sg = point
+        _, cost, _, g, sg, _ = point
         progress(_lm_line(0, cost, g, sg))
-    opts = dict(max_iterations=max_iterations, gtol=gtol, xtol=xtol, ftol=ftol,
-                time_limit=time_limit, stall=stall, stall_window=stall_window)
-    x, (_, cost, _, g, sg), it, n_eval, n_jac, history, stop = _lm_iterate(
-        residual, linearize, x, point, tau, t_start, progress, **opts)
+    opts = dict(max_iterations=max_iterations, gtol=gtol, xtol=xtol, ftol=ftol, rtol=rtol,
+                time_limit=time_limit, stall=stall, stall_window=stall_window,
+                max_evaluations=max_evaluations)
+    x, (_, cost, _, g, sg, _), it, n_eval, n_jac, history, stop = _lm_iterate(
+        residual, linearize, x, point, tau, t_start, progress, _Rule(damping, project, 0), **opts)
     status, message = stop or (1, f"maximum number of iterations ({max_iterations}) reached")
     gn = float(np.max(np.abs(g))) if g.size else 0.0
     return OptimizeResult(x, cost, gn, sg, it, n_eval, n_jac, status == 0, status, message,
                           tuple(history), time.perf_counter() - t_start)
 
 
-def _lm_iterate(residual, linearize, x, point, tau, t_start, progress, *, max_iterations, gtol,
-                xtol, ftol, time_limit, stall, stall_window):
+def _lm_iterate(residual, linearize, x, point, tau, t_start, progress, rule, *, max_iterations,
+                gtol, xtol, ftol, rtol, time_limit, stall, stall_window, max_evaluations):
     """The iterations of :func:`levenberg_marquardt` from x (``point``: its
     :func:`_lm_point`): (x, its point, iterations, evaluations, linearisations, history,
     (status, message) or None at the iteration limit)."""
-    _, cost, A, g, sg = point
+    _, cost, A, g, sg, rmax = point
     n_eval, n_jac, history, it = 1, 1, [], 0
     mu, nu = tau, 2.0  # mu relative to D = diag(J^T J), which carries each parameter's scale
-    d_scale = np.diag(A).copy()
-    stop = (0, f"converged: scaled gradient {sg:.2e} <= gtol {gtol:g}") if sg <= gtol else None
+    d_scale = _scaling(rule.damping, A)
+    stop = (0, f"converged: scaled gradient {sg:.2e} <= gtol {gtol:g}") if sg <= gtol else \
+        _residual_met(rmax, rtol)
     while stop is None and it < max_iterations:
         if time.perf_counter() - t_start > time_limit:
             stop = (1, f"time limit ({time_limit:g} s) reached")
             break
         it += 1
-        trial = _damped_trial(residual, x, A, g, cost, mu, nu, d_scale, xtol)
+        trial = _damped_trial(residual, x, A, g, cost, mu, nu, d_scale, xtol,
+                              rule._replace(budget=max_evaluations - (n_eval - 1)))
         n_eval += trial.evaluations
         mu, nu = trial.mu, trial.nu
         if trial.x is None:
@@ -274,8 +307,8 @@ def _lm_iterate(residual, linearize, x, point, tau, t_start, progress, *, max_it
             break
         decrease, x = cost - trial.cost, trial.x
         point = _lm_point(linearize, x)
-        _, cost, A, g, sg = point
-        n_jac, d_scale = n_jac + 1, np.maximum(d_scale, np.diag(A))
+        _, cost, A, g, sg, rmax = point
+        n_jac, d_scale = n_jac + 1, _scaling(rule.damping, A, d_scale)
         history.append(dict(iteration=it, cost=cost, gradient_norm=float(np.max(np.abs(g))),
                             scaled_gradient=sg, step=trial.step, damping=mu,
                             rejected=trial.rejected))
@@ -283,7 +316,15 @@ def _lm_iterate(residual, linearize, x, point, tau, t_start, progress, *, max_it
             progress(_lm_line(it, cost, g, sg, trial))
         stop = _lm_converged(sg, decrease, cost, trial.step, x, history, gtol=gtol, ftol=ftol,
                              xtol=xtol, stall=stall, stall_window=stall_window)
-    return x, (True, cost, A, g, sg), it, n_eval, n_jac, history, stop
+        stop = stop or _residual_met(rmax, rtol)
+    return x, point, it, n_eval, n_jac, history, stop
+
+
+def _residual_met(rmax: float, rtol: float) -> tuple | None:
+    """(0, message) when every residual is within rtol (> 0), else None."""
+    if rtol > 0 and rmax <= rtol:
+        return 0, f"converged: max |r| {rmax:.2e} <= rtol {rtol:g}"
+    return None
 
 
 # ---- the fit's BFGS adapter -----------------------------------------------------------------

@@ -99,3 +99,50 @@ def test_lm_stall_limit_sees_the_cost_and_the_point():
     np.testing.assert_array_equal(x, out.x)
     assert cost == out.cost == pytest.approx(0.5 * float(np.sum(
         np.asarray(_rosenbrock_residual(out.x)) ** 2)), rel=1e-12)
+
+
+def test_host_bfgs_takes_the_iterates_of_jax_scipy():
+    """auvjax.bfgs.minimize_bfgs on the host and jax.scipy's BFGS under jit on the same JAX
+    cost (Rosenbrock in 4-D): the same iterations, evaluations, status and minimiser."""
+    import jax.scipy.optimize
+
+    from auvjax.bfgs import minimize_bfgs
+
+    def f(z):
+        return jnp.sum(100.0 * (z[1:] - z[:-1] ** 2) ** 2 + (1.0 - z[:-1]) ** 2)
+
+    x0 = jnp.asarray([-1.2, 1.0, -0.5, 0.8])
+    ref = jax.jit(lambda z: jax.scipy.optimize.minimize(f, z, method="BFGS",
+                                                        options=dict(maxiter=200)))(x0)
+    vg = jax.jit(jax.value_and_grad(f))
+
+    def fun(z):
+        v, g = vg(jnp.asarray(z))
+        return float(v), np.asarray(g), None
+
+    out = minimize_bfgs(fun, np.asarray(x0), max_iterations=200)
+    assert (out.nit, out.nfev, out.status, out.success) == (int(ref.nit), int(ref.nfev),
+                                                            int(ref.status), bool(ref.success))
+    np.testing.assert_allclose(out.x, np.asarray(ref.x), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(out.x, np.ones(4), atol=1e-5)
+
+
+def test_lm_fixed_damping_projects_and_counts_every_trial():
+    """The planner's rule (damping="fixed"): trial points projected into a box, the residual
+    tolerance as the only test, every trial step counted against max_evaluations."""
+    def residual(z):
+        return jnp.asarray([z[0] - 5.0, 2.0 * (z[1] - 1.0)]), True
+
+    def linearize(z):
+        r, ok = residual(z)
+        J = np.diag([1.0, 2.0])
+        return r, ok, J.T @ J, J.T @ np.asarray(r)
+
+    out = levenberg_marquardt(residual, linearize, np.zeros(2), gtol=0.0, xtol=0.0, ftol=0.0,
+                              damping="fixed", project=lambda z: np.clip(z, -3.0, 3.0),
+                              max_evaluations=12, progress=None)
+    assert out.x[0] == 3.0 and out.x[1] == pytest.approx(1.0, abs=1e-6)  # on the box's side
+    assert out.evaluations == 1 + 12 and out.status == 1 and "evaluation limit" in out.message
+    free = levenberg_marquardt(residual, linearize, np.zeros(2), gtol=0.0, xtol=0.0, ftol=0.0,
+                               damping="fixed", rtol=1e-3, progress=None)
+    assert free.converged and np.max(np.abs(np.asarray(residual(free.x)[0]))) <= 1e-3

@@ -25,6 +25,7 @@ from auvjax.design.plan_errors import PlanInputError
 from auvjax.design.plan_model import ExperimentModel, coefficient_draws
 from auvjax.design.tank import Tank, constraint_penalty, end_rest_penalty
 from auvjax.errors import UserError
+from auvjax.optimize import levenberg_marquardt
 
 __all__ = ["PlanSettings", "DesignObjective"]
 
@@ -237,24 +238,32 @@ class DesignObjective:
         rocked: roll damping 42%)."""
         if self._end is None:
             return a
-        tol = 0.5 * self.ps.rest_tolerance
-        r, J = (np.asarray(x) for x in self._end(a))
-        cost, lam = float(r @ r), 1e-3
-        for _ in range(iterations):
-            if np.max(np.abs(r)) <= tol:
-                break
-            JtJ = J.T @ J
-            step = np.linalg.solve(JtJ + lam * (np.diag(np.diag(JtJ)) + 1e-12 * np.trace(JtJ)
-                                                * np.eye(len(JtJ))), J.T @ r)
-            b = np.clip(np.asarray(a[self._rows]) - step.reshape(len(self._rows), -1),
-                        -3.0, 3.0)
-            a1 = a.at[self._rows].set(jnp.asarray(b, a.dtype))
-            r1, J1 = (np.asarray(x) for x in self._end(a1))
-            if np.all(np.isfinite(r1)) and float(r1 @ r1) < cost:
-                a, r, J, cost, lam = a1, r1, J1, float(r1 @ r1), lam / 3.0
-            else:
-                lam *= 4.0
-        return a
+        rows = self._rows
+        shape = a[rows].shape
+        last = []  # (x, r, J) of the latest evaluation: a trial LM accepts is linearised there
+
+        def end(x):
+            r, J = (np.asarray(v) for v in self._end(a.at[rows].set(
+                jnp.asarray(x.reshape(shape), a.dtype))))
+            last[:] = [x, r, J]
+            return r, J
+
+        def residual(x):
+            r, _ = end(x)
+            return r, bool(np.all(np.isfinite(r)))
+
+        def linearize(x):
+            r, J = last[1:] if last and last[0] is x else end(x)
+            return r, bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J))), J.T @ J, J.T @ r
+
+        # the fixed damping rule, every trial counted, the knots' free values kept within
+        # +-3 (|V| <= vmax tanh 3), no test but the residuals' own
+        res = levenberg_marquardt(residual, linearize, np.asarray(a[rows]).reshape(-1),
+                                  max_iterations=iterations, gtol=0.0, xtol=0.0, ftol=0.0,
+                                  damping="fixed", project=lambda x: np.clip(x, -3.0, 3.0),
+                                  rtol=0.5 * self.ps.rest_tolerance, max_evaluations=iterations,
+                                  progress=None)
+        return a.at[rows].set(jnp.asarray(np.asarray(res.x).reshape(shape), a.dtype))
 
     def compile_in_background(self, a, F_rest, mu) -> None:
         """Start compiling the gradient programs in threads (XLA releases the GIL), so that
