@@ -35,6 +35,7 @@ Typical use::
 The command line is ``auvjax fit`` (and ``auvjax make-logs`` for synthetic logs).
 """
 
+from auvjax.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.feature_fit import FeatureFitResult, fit_features, sensitivity
 from identification.features import FeatureError, Run, Target
 from identification.fit import FitResult, StateEstimate, fit, truth_comparison
@@ -42,7 +43,6 @@ from identification.fit_statistics import ChannelFit, fit_quality
 from identification.logs import Log, LogError, read_log
 from identification.noise import noise_from_data
 from identification.objective import FitProblem
-from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import FreeParameter, ParameterSpace
 from identification.settings import FitSetupError, Settings
 from identification.statistics import ParameterEstimate

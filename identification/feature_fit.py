@@ -5,7 +5,7 @@
     r_i = (f_i(theta) - y_i) / tol_i
 
 (:mod:`.features`) by the package's Levenberg-Marquardt
-(:func:`identification.optimize.levenberg_marquardt`), the Jacobian from the problem's
+(:func:`auvjax.optimize.levenberg_marquardt`), the Jacobian from the problem's
 forward-mode pass through every run.
 
 Statistics. Each tolerance counts as one standard deviation of its target (the targets are
@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax.fields import expand_paths, get_value
+from auvjax.optimize import OptimizeResult, levenberg_marquardt
 from auvjax.vehicle import Vehicle
 from identification.features import (
     FeatureError,
@@ -40,7 +41,6 @@ from identification.features import (
     compile_key,
     feature_label,
 )
-from identification.optimize import OptimizeResult, levenberg_marquardt
 from identification.parameters import ParameterSpace
 from identification.statistics import ParameterEstimate, correlation, covariance, verdicts
 
@@ -86,7 +86,7 @@ class FeatureFitResult:
         correlation: (P, P) correlation of the estimates.
         targets: one :class:`TargetResult` per target.
         jacobian: d r / d theta at the optimum, rows of the fitted targets (M_fitted, P).
-        optimizer: the :class:`~identification.optimize.OptimizeResult`.
+        optimizer: the :class:`~auvjax.optimize.OptimizeResult`.
         converged, message, cost, iterations: from the optimiser.
         wall_time_s, compile_time_s: seconds in all, and for the first (compiling)
             linearisation.

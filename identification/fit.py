@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax.fields import get_value
+from auvjax.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from auvjax.vehicle import Vehicle
 from identification.fit_statistics import (
     FitStatistics,
@@ -42,7 +43,6 @@ from identification.fit_statistics import (
 from identification.logs import Log
 from identification.noise import channel_checks, initial_noise, noise_free_warnings, refine_noise
 from identification.objective import FitProblem
-from identification.optimize import OptimizeResult, bfgs, levenberg_marquardt
 from identification.parameters import ParameterSpace
 from identification.settings import FitSetupError, Settings
 from identification.statistics import ParameterEstimate

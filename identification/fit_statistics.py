@@ -24,6 +24,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from auvjax.optimize import OptimizeResult
 from identification.noise import (
     NoiseEstimate,
     channel_checks,
@@ -32,7 +33,6 @@ from identification.noise import (
     residual_std,
 )
 from identification.objective import FitProblem
-from identification.optimize import OptimizeResult
 from identification.statistics import correlation, covariance, verdicts
 
 __all__ = [

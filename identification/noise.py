@@ -18,9 +18,9 @@ from typing import NamedTuple
 import numpy as np
 
 from auvjax.logfile import third_differences
+from auvjax.optimize import OptimizeResult
 from identification.logs import Log
 from identification.objective import FitProblem
-from identification.optimize import OptimizeResult
 from identification.settings import FitSetupError
 
 __all__ = [

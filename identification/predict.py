@@ -25,13 +25,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from auvjax import state as st
+from auvjax.optimize import levenberg_marquardt
 from auvjax.vehicle import Vehicle
 from identification.fit import StateEstimate
 from identification.fit_statistics import ChannelFit, fit_quality, sample_predictions
 from identification.logs import Log
 from identification.noise import noise_from_data
 from identification.objective import FitProblem
-from identification.optimize import levenberg_marquardt
 from identification.parameters import ParameterSpace
 from identification.settings import FitSetupError, Settings
 

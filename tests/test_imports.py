@@ -62,7 +62,7 @@ LAYERS = {
         "auvjax.inputs", "auvjax.timegrid",
         "auvjax.integrate", "auvjax.stepsize", "auvjax.postprocess", "auvjax.io", "auvjax.logfile",
         "auvjax.scenarios", "auvjax.stand", "auvjax.hull", "auvjax.metrics", "auvjax.plotting",
-        "auvjax.importing"),
+        "auvjax.importing", "auvjax.transforms", "auvjax.bfgs", "auvjax.optimize"),
     1: ("identification",),
     2: ("auvjax.design", "auvjax.export"),
     3: ("auvjax.studies",),
