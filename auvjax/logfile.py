@@ -199,7 +199,7 @@ def third_differences(t: np.ndarray, y: np.ndarray) -> np.ndarray:
 def noise_differences(log: Log, channel: str) -> int:
     """How many third differences of consecutive, near-evenly spaced samples a channel has
     (:func:`third_differences`): what estimating its noise from the data rests on
-    (identification.fit.noise_from_data)."""
+    (identification.noise.noise_from_data)."""
     if channel not in log.channels:
         return 0
     t, y = log.samples(channel)

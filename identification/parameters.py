@@ -110,7 +110,7 @@ class ParameterSpace:
     Args:
         vehicle: the starting vehicle (its values are p0 and everything not freed stays).
         free: patterns (``"drag.cd,thrusters.*.gamma"`` or a list), expanded by
-            :func:`auvjax.vehicle.expand_paths`.
+            :func:`auvjax.fields.expand_paths`.
         tie: patterns whose matches share one value (each must match free paths only).
         bounds: {pattern: (lo, hi)}, either side may be None.
         transforms: {pattern: transform name} overriding the default.

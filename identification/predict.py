@@ -195,7 +195,7 @@ def _transfer(short: FitProblem, z: np.ndarray, full: FitProblem) -> np.ndarray:
 
 
 def _scores(preds: dict, t_from: float) -> dict:
-    """:func:`~identification.fit.fit_quality` per channel over the samples at or after
+    """:func:`~identification.fit_statistics.fit_quality` per channel over the samples at or after
     ``t_from``."""
     out: dict[str, ChannelFit] = {}
     for c, p in preds.items():

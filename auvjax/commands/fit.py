@@ -187,7 +187,7 @@ def _compile_ahead(args, opts: _Options, vehicle, logs):
 
 
 def fit_settings(args: argparse.Namespace, opts: _Options, dt: float, method: str):
-    """The fit's :class:`~identification.objective.Settings` from the options."""
+    """The fit's :class:`~identification.settings.Settings` from the options."""
     from identification import Settings
 
     return Settings(dt=dt, method=method, interpolation=args.interpolation, piece=args.piece,

@@ -552,7 +552,7 @@ def _md_intro(rep: dict) -> list[str]:
           "bounds and their justification). Targets: the seed's reported figures, "
           f"{rep['source']}; each taken as known to 10% (its tolerance, the weight of its "
           "residual and one standard deviation in the standard errors). Fit: "
-          "Levenberg-Marquardt (`identification.features.fit_features`) with forward-mode "
+          "Levenberg-Marquardt (`identification.feature_fit.fit_features`) with forward-mode "
           "Jacobians through the four runs, bounded parameters by scaled sigmoids "
           "(`identification.parameters`).", ""]
     o = rep["optimizer"]
