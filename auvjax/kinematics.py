@@ -154,6 +154,15 @@ def euler_rate_map_dot(tr: Trig, betadot: Vec) -> Mat:
     )
 
 
+def body_velocities(R: Mat, vel_I: Vec, rates: Vec, rate_map_inv: Mat | None = None):
+    """The inertial-to-body velocity transform: (v_B, omega_B), v_B = R^T v_I (eq. 5) and
+    omega_B = T^-1 betadot (eq. 6) with ``rate_map_inv`` = T^-1 (:func:`euler_rate_map_inv`)
+    where the rate slots hold Euler rates, or the rates as they are where they are body rates
+    already (None: the MRP chart's slots, or omega_B computed before)."""
+    w = tuple(rates) if rate_map_inv is None else matvec(rate_map_inv, rates)
+    return matTvec(R, vel_I), w
+
+
 # ---- small component-wise linear algebra ---------------------------------------------------
 
 

@@ -110,7 +110,7 @@ class _Sources:
         MRP chart, the rate slots."""
         def make():
             att = self.attitude()
-            return kin.matTvec(att.R, kin.rows(self.state().vel)), att.omega
+            return kin.body_velocities(att.R, kin.rows(self.state().vel), att.omega)
         return self.once("body", make)
 
     def euler_angles(self):
