@@ -40,7 +40,8 @@ __all__ = [
     "state_derivative",
     "evaluate",
     "Evaluation",
-    "implicit_stage",
+    "thruster_rates",
+    "inflow",
 ]
 
 
@@ -110,33 +111,10 @@ def evaluate(x: jax.Array, c: Coefficients, volts: jax.Array) -> Evaluation:
     Stages: kinematics, thrusters, translational and rotational drag, restoring forces,
     rigid-body Coriolis, mass-matrix solve, map back to inertial rates (eqs. 7-8).
     """
-    return _evaluate(x, c, volts)[0]
-
-
-def implicit_stage(x_vehicle, base, hg, volts, c: Coefficients, z0, iterations: int = 2):
-    """An implicit stage of :func:`auvjax.integrate.imex_step`: (dx/dt, z).
-
-    The thruster states z solve z = base + hg g(z), g the thrusters' own rates (eqs. 18, 31-34:
-    Uadot, Omegadot) at the inflow that the vehicle state gives; each thruster is a 2 x 2
-    system in its (Ua, Omega), solved by ``iterations`` Newton steps from z0 with the exact
-    Jacobian (two forward-mode products), differentiable as written. dx/dt is the model's at
-    the vehicle state with those thruster states; the kinematics (trig) are computed once.
-
-    Args:
-        x_vehicle: the vehicle part of the stage state (12, *batch).
-        base: the explicit part of the thrusters' stage (2n, *batch); hg: dt times the
-            diagonal coefficient (hg = 0 returns z = base).
-        volts: voltages (n, *batch) at the stage time; z0: starting guess (2n, *batch).
-    """
-    return _evaluate(x_vehicle, c, volts, (base, hg, z0, iterations))
-
-
-def _evaluate(x, c: Coefficients, volts, implicit=None):
     n = len(c.thrusters)
-    expected = st.BODY if implicit is not None else st.size(n)
-    if x.shape[0] != expected:
+    if x.shape[0] != st.size(n):
         raise ValueError(
-            f"state has {x.shape[0]} elements, expected {expected} for {n} thrusters"
+            f"state has {x.shape[0]} elements, expected {st.size(n)} for {n} thrusters"
         )
     if jnp.shape(volts)[:1] != (n,):
         raise ValueError(f"voltages have shape {jnp.shape(volts)}, expected ({n}, ...): one per "
@@ -146,12 +124,8 @@ def _evaluate(x, c: Coefficients, volts, implicit=None):
     # Kinematics: body velocities from the inertial state (v_B = R^T v_I; omega_B = T^-1
     # betadot in the Euler chart, the rate slots themselves in the MRP chart).
     att = att_.attitude(c.attitude, rates, kin.rows(x[st.ANGLES]))
-    R, w = att.R, att.omega
-    v = kin.matTvec(R, vel_I)
-
-    if implicit is not None:
-        z = _solve_thrusters(v, w, volts, c, *implicit)
-        x = jnp.concatenate([x, z], axis=0)
+    R = att.R
+    v, w = kin.body_velocities(R, vel_I, att.omega)
     s = st.split(x)
 
     # Loads at the CG in body axes, and the thrusters' own dynamics. For a batch they are
@@ -172,35 +146,34 @@ def _evaluate(x, c: Coefficients, volts, implicit=None):
 
     parts = [*a_I, *rates_dot, *vel_I, *angles_dot, *th.state_dot]
     xdot = jnp.stack(jnp.broadcast_arrays(*parts))
-    ev = Evaluation(xdot, v, w, vdot, wdot, th.inflow, th.thrust, th.blade_force)
-    return ev, (_thruster_part(s) if implicit is not None else None)
+    return Evaluation(xdot, v, w, vdot, wdot, th.inflow, th.thrust, th.blade_force)
 
 
-def _thruster_part(s: st.State):
-    """The thruster part (Ua_1, Omega_1, ...) of a split state, (2n, *batch)."""
-    return jnp.stack([a for k in range(s.Ua.shape[0]) for a in (s.Ua[k], s.Omega[k])])
+def thruster_rates(x_vehicle, c: Coefficients, volts):
+    """g with g(z) the thrusters' own rates (Uadot_1, Omegadot_1, ..., Uadot_n, Omegadot_n)
+    (2n, *batch) (eqs. 18, 31-34) at their states z = (Ua_1, Omega_1, ...) (2n, *batch),
+    under voltages (n, *batch), at the inflow that the vehicle state x_vehicle (12, *batch)
+    gives: the implicit part of the IMEX step (:mod:`auvjax.solvers`), whose whole state's
+    rates are :func:`derivative`'s. The kinematics are computed once, not in every g(z)."""
+    if x_vehicle.shape[0] != st.BODY:
+        raise ValueError(f"vehicle state has {x_vehicle.shape[0]} elements, expected {st.BODY}")
+    att = att_.attitude(c.attitude, kin.rows(x_vehicle[st.RATES]),
+                        kin.rows(x_vehicle[st.ANGLES]))
+    v, w = kin.body_velocities(att.R, kin.rows(x_vehicle[st.VEL]), att.omega)
+    U = [inflow(tc, v, w) for tc in c.thrusters]
+
+    def g(z):
+        out = []
+        for k, tc in enumerate(c.thrusters):
+            out += thr.thruster_derivative(z[2 * k], z[2 * k + 1], U[k], volts[k], tc)[:2]
+        return jnp.stack(jnp.broadcast_arrays(*out))
+
+    return g
 
 
-def _solve_thrusters(v, w, volts, c: Coefficients, base, hg, z0, iterations):
-    """Newton for z = base + hg g(z), thruster by thruster (see :func:`implicit_stage`)."""
-    out = []
-    for k, tc in enumerate(c.thrusters):
-        U = kin.dot(tc.d, kin.add(v, kin.cross(w, tc.r)))
-        g = lambda Ua, Om: thr.thruster_derivative(Ua, Om, U, volts[k], tc)[:2]  # noqa: B023
-        b1, b2 = base[2 * k], base[2 * k + 1]
-        Ua, Om = z0[2 * k], z0[2 * k + 1]
-        one, nil = jnp.ones_like(Ua), jnp.zeros_like(Ua)
-        for _ in range(iterations):
-            (g1, g2), (a11, a21) = jax.jvp(g, (Ua, Om), (one, nil))
-            _, (a12, a22) = jax.jvp(g, (Ua, Om), (nil, one))
-            r1, r2 = Ua - b1 - hg * g1, Om - b2 - hg * g2
-            j11, j12, j21, j22 = 1.0 - hg * a11, -hg * a12, -hg * a21, 1.0 - hg * a22
-            det = j11 * j22 - j12 * j21
-            det = jnp.where(jnp.abs(det) > 1e-12, det, 1e-12)
-            Ua = Ua - (j22 * r1 - j12 * r2) / det
-            Om = Om - (j11 * r2 - j21 * r1) / det
-        out += [Ua, Om]
-    return jnp.stack(jnp.broadcast_arrays(*out))
+def inflow(tc: thr.ThrusterCoefficients, v_B, omega_B):
+    """U = d . (v_B + omega_B x r): the water's speed along a thruster's axis [m/s]."""
+    return kin.dot(tc.d, kin.add(v_B, kin.cross(omega_B, tc.r)))
 
 
 class _ThrusterLoads(NamedTuple):
@@ -217,7 +190,7 @@ def _loads(s: st.State, v, w, R, volts, c: Coefficients):
     M = [0.0, 0.0, 0.0]
     inflows, thrusts, blade, th_dot = [], [], [], []
     for k, tc in enumerate(c.thrusters):
-        U = kin.dot(tc.d, kin.add(v, kin.cross(w, tc.r)))
+        U = inflow(tc, v, w)
         Uadot, Omegadot, T, Fp = thr.thruster_derivative(s.Ua[k], s.Omega[k], U, volts[k], tc)
         for i in range(3):
             F[i] = F[i] + T * tc.d[i]

@@ -33,12 +33,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from auvjax import attitude, dynamics
-from auvjax import kinematics as kin
 from auvjax import state as st
-from auvjax import thruster as thr
 from auvjax.errors import UserError
 from auvjax.inputs import VoltageProfile
 from auvjax.integrate import model_step
+from auvjax.solvers import pair_jacobians
 
 __all__ = ["DEFAULT_TOL", "DT_MAX", "DT_FLOOR", "RK4_MARGIN", "StepChoice", "StepError",
            "choose_step", "ladder", "parse_tol"]
@@ -133,24 +132,15 @@ def _angle_error(chart: str, a, b, mask) -> float:
 
 def _stiffness(x, c, volts):
     """Largest |eigenvalue| of the thrusters' own 2 x 2 Jacobians (d(Uadot, Omegadot)/d(Ua,
-    Omega) at the state's inflow), per run."""
-    s = st.split(x)
-    v, w = attitude.body_velocities(c.attitude, kin.rows(s.vel), kin.rows(s.rates),
-                                    kin.rows(s.angles))
-    worst = jnp.zeros(x.shape[1:], x.dtype)
-    for k, tc in enumerate(c.thrusters):
-        U = kin.dot(tc.d, kin.add(v, kin.cross(w, tc.r)))
-        g = lambda Ua, Om: thr.thruster_derivative(Ua, Om, U, volts[k], tc)[:2]  # noqa: B023
-        one, nil = jnp.ones_like(s.Ua[k]), jnp.zeros_like(s.Ua[k])
-        _, (a11, a21) = jax.jvp(g, (s.Ua[k], s.Omega[k]), (one, nil))
-        _, (a12, a22) = jax.jvp(g, (s.Ua[k], s.Omega[k]), (nil, one))
-        half_tr = 0.5 * (a11 + a22)
-        det = a11 * a22 - a12 * a21
-        disc = half_tr * half_tr - det
-        root = jnp.sqrt(jnp.where(disc > 0, disc, 0.0))
-        worst = jnp.maximum(worst, jnp.where(disc > 0, jnp.abs(half_tr) + root,
-                                             jnp.sqrt(jnp.abs(det))))
-    return worst
+    Omega) at the state's inflow, :func:`auvjax.dynamics.thruster_rates`), per run."""
+    g = dynamics.thruster_rates(x[: st.BODY], c, volts)
+    _, ((a11, a12), (a21, a22)) = pair_jacobians(g, x[st.BODY:])
+    half_tr = 0.5 * (a11 + a22)
+    det = a11 * a22 - a12 * a21
+    disc = half_tr * half_tr - det
+    root = jnp.sqrt(jnp.where(disc > 0, disc, 0.0))
+    lam = jnp.where(disc > 0, jnp.abs(half_tr) + root, jnp.sqrt(jnp.abs(det)))
+    return jnp.max(jnp.concatenate([jnp.zeros((1,) + x.shape[1:], x.dtype), lam]), axis=0)
 
 
 def _volts_at(t, ptimes, pvolts):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from auvjax import dynamics, kinematics, state
-from auvjax.integrate import rk4_step
+from auvjax.solvers import rk_step
 from auvjax.vehicle import load_vehicle, set_values
 
 V = load_vehicle("auviking")
@@ -197,7 +197,7 @@ def test_kinetic_energy_conserved_without_drag_thrusters_or_restoring_moment():
     x = body_state(u=(0.5, -0.2, 0.15), omega=(0.4, 0.3, -0.6), angles=(0.1, 0.2, -0.3),
                    thr=())
     E0 = energy(x)
-    step = jax.jit(lambda x: rk4_step(lambda y, u: dynamics.derivative(y, c, u), x, 1e-3,
+    step = jax.jit(lambda x: rk_step(lambda y, u: dynamics.derivative(y, c, u), x, 1e-3,
                                       jnp.zeros(0), jnp.zeros(0), jnp.zeros(0)))
     for _ in range(3000):
         x = step(x)

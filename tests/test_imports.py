@@ -59,6 +59,7 @@ LAYERS = {
     0: ("auvjax", "auvjax.errors", "auvjax.xla", "auvjax.state", "auvjax.vehicle",
         "auvjax.kinematics", "auvjax.attitude", "auvjax.thruster", "auvjax.esc", "auvjax.dynamics",
         "auvjax.inputs", "auvjax.timegrid",
+        "auvjax.solvers", "auvjax.rollouts", "auvjax.runs",
         "auvjax.integrate", "auvjax.stepsize", "auvjax.postprocess", "auvjax.io", "auvjax.logfile",
         "auvjax.scenarios", "auvjax.stand", "auvjax.hull", "auvjax.metrics", "auvjax.plotting",
         "auvjax.importing"),

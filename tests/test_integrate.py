@@ -208,7 +208,7 @@ def test_stage_loop_equals_unrolled_rk4(auviking):
 def test_host_stage_voltages_equal_the_traced_ones():
     """simulate's host-side interpolation gives stage_voltages' values: between breakpoints,
     on them, and held past the last one; and an empty (n, 0) profile stays empty."""
-    from auvjax.integrate import host_stage_voltages
+    from auvjax.runs import host_stage_voltages
 
     prof = VoltageProfile.piecewise_linear({0: [(0, 0), (0.013, 12), (0.4, -3)],
                                             2: [(0.1, 5)]}, 3)
@@ -235,7 +235,7 @@ def test_host_stage_voltages_equal_the_traced_ones():
 def test_prepared_run_of_a_scenario(auviking):
     """prepare_scenario: the stage inputs (V1's ramp at the step starts and middles),
     initial state and output times of a scenario; a bad method refused."""
-    from auvjax.integrate import prepare_run, prepare_scenario
+    from auvjax.runs import prepare_run, prepare_scenario
     from auvjax.scenarios import Scenario
 
     sc = Scenario("ramp", 0.5, {1: ((0.0, 0.0), (0.13, 12.0))}, initial={"psi": 0.2})
@@ -255,7 +255,7 @@ def test_prepared_run_of_a_scenario(auviking):
 
 def test_one_status_decoding():
     """The words of a failed run, and the error that carries its time."""
-    from auvjax.integrate import NON_FINITE, OK, SINGULAR, Status, raise_for_status, status_message
+    from auvjax.rollouts import NON_FINITE, OK, SINGULAR, Status, raise_for_status, status_message
 
     assert status_message(OK) == ""
     assert status_message(NON_FINITE) == "state became non-finite (or diverged past 1e12)"
@@ -299,7 +299,7 @@ def test_held_inputs_reach_rk4_as_window_means_with_each_steps_exact_impulse():
     inputs weighted 1/6, 4/6, 1/6 give each step the profile's own integral; for a profile
     linear across the windows they are its point values (host_stage_voltages')."""
     from auvjax.inputs import VoltageProfile
-    from auvjax.integrate import host_stage_means, host_stage_voltages
+    from auvjax.runs import host_stage_means, host_stage_voltages
 
     jump = VoltageProfile.sampled([0.0, 0.337 - 1e-9, 0.337, 0.61 - 1e-9, 0.61, 2.0],
                                   [[0.0], [0.0], [1.0], [1.0], [-2.0], [-2.0]])

@@ -15,12 +15,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from auvjax import integrate, stepsize
+from auvjax import integrate, runs, stepsize
 from auvjax import state as st
 from auvjax.errors import UserError
 from auvjax.inputs import VoltageProfile
-from auvjax.integrate import ARK_AE, ARK_AI, ARK_B, ARK_C, simulate
+from auvjax.integrate import simulate
 from auvjax.scenarios import BUILTIN
+from auvjax.solvers import ARK436L2SA
 from auvjax.vehicle import set_values
 
 
@@ -32,6 +33,10 @@ def _order_conditions(A, b, c):
         b @ c**3 - 1 / 4, b @ (c * (A @ c)) - 1 / 8, b @ (A @ c**2) - 1 / 12,
         b @ (A @ (A @ c)) - 1 / 24,
     ]
+
+
+ARK_AE, ARK_AI, ARK_B, ARK_C = (ARK436L2SA.a, ARK436L2SA.a_implicit, ARK436L2SA.b,
+                                ARK436L2SA.c)
 
 
 def test_ark_tableau_is_fourth_order_in_each_part_and_coupled():
@@ -92,7 +97,7 @@ def test_imex_gradient_matches_finite_differences_and_is_finite_at_rest(auviking
         prof = VoltageProfile(jnp.array([0.0, 0.5, 1.5]),
                               jnp.array([[0, 0, 0], [volts, -volts, volts],
                                          [volts, 0.5 * volts, -volts]], dtype=jnp.float64))
-        vf, vh = integrate.host_stage_voltages(prof, dt, N, jnp.float64)
+        vf, vh = runs.host_stage_voltages(prof, dt, N, jnp.float64)
         p = jnp.array([0.9, 1.1, 0.9])
         g_rev, g_fwd = grad(p, vf, vh), jac(p, vf, vh)
         assert np.all(np.isfinite(g_rev)) and np.all(np.isfinite(g_fwd))
