@@ -184,18 +184,12 @@ def as_vehicle(vehicle) -> Vehicle:
     return vehicle
 
 
-def prepare_run(
-    vehicle: Vehicle,
-    inputs: VoltageProfile,
-    duration: float,
-    dt: float = 1e-3,
-    output_dt: float | None = None,
-    x0=None,
-    theta_limit_deg: float = THETA_LIMIT_DEG,
-    method: str = "rk4",
-) -> PreparedRun:
-    """The checked :class:`PreparedRun` of a manoeuvre (:func:`simulate`'s arguments); the
-    stage inputs from :func:`host_stage_voltages`.
+def prepare_run(vehicle: Vehicle, inputs: VoltageProfile, duration: float, dt: float = 1e-3,
+                output_dt: float | None = None, x0=None,
+                theta_limit_deg: float = THETA_LIMIT_DEG, method: str = "rk4") -> PreparedRun:
+    """The checked :class:`PreparedRun` of a manoeuvre: simulate's checking half, so
+    :func:`auvjax.integrate.simulate`'s parameters; the stage inputs from
+    :func:`host_stage_voltages`.
 
     Raises:
         InputError: a time grid, inputs, initial state or method that do not fit.

@@ -124,6 +124,13 @@ class Tableau:
     def stages(self) -> int:
         return len(self.c)
 
+    @property
+    def one_back(self) -> bool:
+        """Explicit, each stage reading only the one before it (a_ij = 0 for j != i - 1), as
+        RK4's: a loop over the stages need carry only that stage's rates."""
+        return self.a_implicit is None and all(
+            a == 0.0 for i, r in enumerate(self.a) for j, a in enumerate(r) if j != i - 1)
+
 
 # The classic fourth-order Runge-Kutta method (Kutta 1901), the seed's.
 RK4 = Tableau(
@@ -273,8 +280,11 @@ def rk_step(f, y, dt, u0, uh, u1, *args, tableau: Tableau = RK4, implicit: Impli
 
 
 def _combine(y0, dt, row, ks):
-    """y0 + dt sum_j row_j ks_j: over lists with the row's zeros skipped (unrolled), or over
-    stage buffers (s, ...) with a traced row (looped)."""
+    """y0 + dt sum_j row_j ks_j: over lists with the row's zeros skipped (unrolled), over
+    stage buffers (s, ...) with a traced row (looped), or (a loop of a ``one_back`` tableau)
+    the previous stage's rates alone with row its coefficient."""
+    if not isinstance(ks, list) and ks.ndim == y0.ndim:
+        return y0 + (row * dt) * ks
     if isinstance(ks, list):
         terms = [a * k for a, k in zip(row, ks, strict=False) if a != 0.0]
         return y0 + dt * sum(terms[1:], terms[0]) if terms else y0
@@ -288,17 +298,21 @@ def _stage_function(f, implicit, y, dt, u0, uh, u1, args, tableau: Tableau, E: i
     explicit tableau)."""
     ye, yi = y[:E], y[E:]
     dtype = y.dtype
+    # each stage's input, made once (no interpolation at the start, middle and end); a loop
+    # reads them from one stacked buffer
+    us = [{0.0: u0, 0.5: uh, 1.0: u1}.get(c) for c in tableau.c]
+    us = [input_at(c, u0, uh, u1) if u is None else u for c, u in zip(tableau.c, us, strict=True)]
+    stacked = jnp.stack(jnp.broadcast_arrays(*us))
+
+    sub = jnp.asarray([0.0] + [tableau.a[i][i - 1] for i in range(1, tableau.stages)], dtype)
 
     def row(i, A):
-        return A[i] if isinstance(i, int) else jnp.asarray(A, dtype)[i]
+        if isinstance(i, int):
+            return A[i]
+        return sub[i] if tableau.one_back else jnp.asarray(A, dtype)[i]
 
     def stage(i, Ks, z_prev):
-        if isinstance(i, int):  # static: the stage's own input, no interpolation where known
-            c = tableau.c[i]
-            u = {0.0: u0, 0.5: uh, 1.0: u1}.get(c)
-            u = input_at(c, u0, uh, u1) if u is None else u
-        else:
-            u = input_at(jnp.asarray(tableau.c, dtype)[i], u0, uh, u1)
+        u = us[i] if isinstance(i, int) else stacked[i]
         y_i = _combine(ye, dt, row(i, tableau.a), Ks[0])
         if implicit is None:
             return f(y_i, u, *args), yi, yi
@@ -318,10 +332,22 @@ def _stage_function(f, implicit, y, dt, u0, uh, u1, args, tableau: Tableau, E: i
 
 
 def _looped(stage, y, dt, tableau: Tableau, E: int):
-    """The stages of :func:`rk_step` as a ``fori_loop`` over stage buffers."""
+    """The stages of :func:`rk_step` as a ``fori_loop`` over stage buffers; for a ``one_back``
+    tableau over the previous stage's rates and the weighted sum alone (RK4: three kernels
+    fewer a stage in a loop that is overhead-bound)."""
     s, bshape = tableau.stages, y.shape[1:]
+    b = jnp.asarray(tableau.b, y.dtype)
+    if tableau.one_back:
+        def body(i, carry):
+            acc, k_prev = carry
+            k, _, _ = stage(i, (k_prev, None), None)
+            return acc + b[i] * k, k
 
-    def body(i, carry):
+        zero = jnp.zeros_like(y)
+        acc, _ = jax.lax.fori_loop(0, s, body, (zero, zero))
+        return y + dt * acc
+
+    def body(i, carry):  # noqa: F811  the general form of the loop above
         Ke, Ki, z_prev = carry
         k_e, k_i, z = stage(i, (Ke, Ki), z_prev)
         return Ke.at[i].set(k_e), Ki.at[i].set(k_i), z
@@ -329,7 +355,7 @@ def _looped(stage, y, dt, tableau: Tableau, E: int):
     init = (jnp.zeros((s, E) + bshape, y.dtype), jnp.zeros((s, y.shape[0] - E) + bshape, y.dtype),
             y[E:])
     Ke, Ki, _ = jax.lax.fori_loop(0, s, body, init)
-    return _end(y, dt, jnp.asarray(tableau.b, y.dtype), (Ke, Ki), E)
+    return _end(y, dt, b, (Ke, Ki), E)
 
 
 def _end(y, dt, b, Ks, E: int):

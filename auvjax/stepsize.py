@@ -8,7 +8,7 @@ on a common grid, differ by about 15/16 of the error at h (both methods are four
 until one meets the target; one compiled probe program serves every candidate (the steps per
 output and the input stride are traced).
 
-Methods. ``imex`` (:func:`auvjax.integrate.imex_step`: explicit in the vehicle, L-stable
+Methods. ``imex`` (:data:`auvjax.solvers.ARK436L2SA`: explicit in the vehicle, L-stable
 implicit in the thrusters' Ua, Omega) has no stability limit from the thrusters, so its step is
 set by accuracy alone; it is the choice for single runs (simulate, fit), where a step of it
 costs about what an RK4 step does. ``rk4`` is the cheaper step in a large batch (sweeps and
@@ -239,7 +239,7 @@ def choose_step(vehicle, profiles, duration: float, x0s, interval: float, *,
             shorter run's padding does not).
         say: progress callback (one line per candidate).
         stage_profiles: optional ``h -> profiles``: the runs' inputs as a step of h is to
-            read them (for held commands, :func:`auvjax.integrate.host_stage_means` sampled at
+            read them (for held commands, :func:`auvjax.runs.host_stage_means` sampled at
             the stage times), instead of ``profiles`` read at the stage times.
 
     Raises:
@@ -264,23 +264,10 @@ def choose_step(vehicle, profiles, duration: float, x0s, interval: float, *,
 
     tried = []
     prev = run(steps[0])
-    for i, h in enumerate(steps):
-        if i + 1 == len(steps):
-            break
+    for i, h in enumerate(steps[:-1]):
         nxt = run(steps[i + 1])
-        diff = np.abs(prev[0] - nxt[0]) * mask[:, None, :]
-        e_pos = float(np.max(diff[:, st.POS])) * 16.0 / 15.0
-        e_ang = _angle_error(vehicle.attitude, prev[0], nxt[0], mask) * 16.0 / 15.0
-        finite = bool(np.all(prev[1]) and np.all(nxt[1]))
-        if not finite:
-            e_pos = e_ang = math.inf
+        e_pos, e_ang, stable, ok = _judge(h, prev, nxt, mask, vehicle.attitude, tol, method)
         tried.append((h, e_pos, e_ang))
-        stable = None
-        ok = finite and e_pos <= tol[0] and e_ang <= tol[1]
-        if method == "rk4":
-            lam = max(prev[2], nxt[2])
-            stable = RK4_STABILITY / lam if lam > 0 else math.inf
-            ok = ok and h * RK4_MARGIN <= stable
         if say:
             say(f"  dt {h:g} s: error {e_pos:.2g} m, {e_ang:.2g} rad"
                 + ("" if stable is None else f", RK4 stable below {stable:.3g} s")
@@ -289,13 +276,38 @@ def choose_step(vehicle, profiles, duration: float, x0s, interval: float, *,
             return StepChoice(h, method, e_pos, e_ang, tuple(tol), stable, tuple(tried),
                               prev[0])
         prev = nxt
+    raise _no_step(tried, steps[-1], tol)
+
+
+def _judge(h, prev, nxt, mask, chart: str, tol, method: str):
+    """Step doubling of the probes at h and h/2 (each (poses, finite, largest |lambda|)): the
+    estimated errors at h (inf where a run went non-finite), RK4's stability limit (rk4
+    only, else None) and whether h meets the target."""
+    diff = np.abs(prev[0] - nxt[0]) * mask[:, None, :]
+    e_pos = float(np.max(diff[:, st.POS])) * 16.0 / 15.0
+    e_ang = _angle_error(chart, prev[0], nxt[0], mask) * 16.0 / 15.0
+    finite = bool(np.all(prev[1]) and np.all(nxt[1]))
+    if not finite:
+        e_pos = e_ang = math.inf
+    stable = None
+    ok = finite and e_pos <= tol[0] and e_ang <= tol[1]
+    if method == "rk4":
+        lam = max(prev[2], nxt[2])
+        stable = RK4_STABILITY / lam if lam > 0 else math.inf
+        ok = ok and h * RK4_MARGIN <= stable
+    return e_pos, e_ang, stable, ok
+
+
+def _no_step(tried, floor: float, tol) -> StepError:
+    """Why no step was chosen: the run diverges at every step (:class:`DivergedError`), or
+    the target is out of reach down to the floor."""
     if not all(math.isfinite(e) for _, e, _ in tried[-2:]):
-        raise DivergedError(
-            f"the run does not stay finite at any step down to {steps[-1]:g} s: it diverges "
+        return DivergedError(
+            f"the run does not stay finite at any step down to {floor:g} s: it diverges "
             "whatever the step (look at its initial state, inputs and vehicle), so no "
             "--tol or --dt helps")
-    raise StepError(
-        f"no step down to {steps[-1]:g} s meets the accuracy target ({tol[0]:g} m, "
+    return StepError(
+        f"no step down to {floor:g} s meets the accuracy target ({tol[0]:g} m, "
         f"{tol[1]:g} rad): the last estimate at {tried[-1][0]:g} s was {tried[-1][1]:.3g} m, "
         f"{tried[-1][2]:.3g} rad; give a looser --tol or a fixed --dt"
     )
