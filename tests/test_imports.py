@@ -60,6 +60,7 @@ LAYERS = {
         "auvjax.fields", "auvjax.vehicle_file", "auvjax.textparse",
         "auvjax.kinematics", "auvjax.attitude", "auvjax.thruster", "auvjax.esc", "auvjax.dynamics",
         "auvjax.inputs", "auvjax.timegrid",
+        "auvjax.solvers", "auvjax.rollouts", "auvjax.runs",
         "auvjax.integrate", "auvjax.stepsize", "auvjax.postprocess", "auvjax.io", "auvjax.logfile",
         "auvjax.scenarios", "auvjax.stand", "auvjax.hull", "auvjax.metrics", "auvjax.plotting",
         "auvjax.importing", "auvjax.transforms", "auvjax.bfgs", "auvjax.optimize"),
