@@ -27,20 +27,13 @@ from auvjax.errors import UserError
 from auvjax.fields import batch_vehicle, expand_paths, get_value, set_values
 from auvjax.hull import estimate_vehicle
 from auvjax.inputs import InputError, VoltageProfile
-from auvjax.integrate import (
-    SimulationError,
-    Status,
-    Trajectory,
-    imex_step,
-    rk4_step,
-    rollout,
-    simulate,
-    stage_voltages,
-    step,
-)
+from auvjax.integrate import Trajectory, rollout, simulate, step
 from auvjax.postprocess import outputs, summary
+from auvjax.rollouts import SimulationError, Status
+from auvjax.runs import stage_voltages
 from auvjax.scenarios import BUILTIN as BUILTIN_SCENARIOS
 from auvjax.scenarios import Scenario, ScenarioError, get_scenario, load_scenario
+from auvjax.solvers import ARK436L2SA, RK4, Tableau, rk_step
 from auvjax.stepsize import StepChoice, StepError, choose_step
 from auvjax.vehicle import Vehicle, VehicleError
 from auvjax.vehicle_file import dump_vehicle, load_vehicle, save_vehicle
@@ -59,8 +52,10 @@ __all__ = [
     "SimulationError",
     "Status",
     "Trajectory",
-    "imex_step",
-    "rk4_step",
+    "rk_step",
+    "Tableau",
+    "RK4",
+    "ARK436L2SA",
     "choose_step",
     "StepChoice",
     "StepError",

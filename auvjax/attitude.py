@@ -41,7 +41,6 @@ __all__ = [
     "MRP",
     "Attitude",
     "attitude",
-    "body_velocities",
     "rate_slots_dot",
     "angle_slots_dot",
     "euler_angles",
@@ -109,12 +108,6 @@ def attitude(chart: str, rates, angles) -> Attitude:
     if chart == MRP:
         return Attitude(chart, mrp_rotation(angles), tuple(rates), tuple(angles), None)
     raise ValueError(f"attitude chart must be one of {CHARTS}, got {chart!r}")
-
-
-def body_velocities(chart: str, vel_I, rates, angles):
-    """(v_B, omega_B) of a state's slots: v_B = R^T v_I (eq. 5) and the body rates."""
-    att = attitude(chart, rates, angles)
-    return kin.matTvec(att.R, vel_I), att.omega
 
 
 def rate_slots_dot(att: Attitude, rates, omegadot):

@@ -10,9 +10,6 @@ and :func:`step`, :func:`rollout`, which take the state with optional trailing b
 states and implicit in the thrusters' stiff Ua and Omega; :mod:`auvjax.stepsize` picks the
 step).
 
-The names that moved out (the stage inputs, run preparation, status decoding, the generic
-rollout and steps) are importable from here as before, re-exported, until their callers
-import them from their modules.
 """
 
 from __future__ import annotations
@@ -27,28 +24,15 @@ from auvjax import attitude, dynamics
 from auvjax import state as st
 from auvjax.inputs import VoltageProfile
 from auvjax.rollouts import (
-    DIVERGED,
-    NON_FINITE,
-    OK,
-    SINGULAR,
     THETA_LIMIT_DEG,
-    SimulationError,
-    Status,
     fixed_step_rollout,
     raise_for_status,
-    status_message,
 )
 from auvjax.runs import (
-    PreparedRun,
     as_vehicle,
-    host_stage_means,
-    host_stage_voltages,
     prepare_run,
-    prepare_scenario,
-    stage_voltages,
 )
-from auvjax.solvers import ARK436L2SA, METHODS, Implicit, rk_step
-from auvjax.timegrid import time_grid
+from auvjax.solvers import METHODS, Implicit, rk_step
 from auvjax.vehicle import Vehicle
 
 __all__ = [
@@ -58,16 +42,7 @@ __all__ = [
     "simulate",
     "Trajectory",
     "NEWTON_ITERATIONS",
-    # re-exported from their modules until the callers import them there
-    "rk4_step", "imex_step", "rk4_rollout", "stage_voltages", "host_stage_voltages",
-    "host_stage_means", "PreparedRun", "as_vehicle", "prepare_run", "prepare_scenario",
-    "status_message", "raise_for_status", "Status", "SimulationError", "time_grid",
-    "THETA_LIMIT_DEG", "OK", "NON_FINITE", "SINGULAR", "DIVERGED",
 ]
-
-rk4_step = rk_step  # re-export: rk_step's default tableau is RK4
-rk4_rollout = fixed_step_rollout  # re-export: its default tableau is RK4
-imex_step = partial(rk_step, tableau=ARK436L2SA)  # the old name; it takes implicit= now
 
 NEWTON_ITERATIONS = 2  # 3 changes no position by more than 1e-12 m on the seed's runs
 

@@ -10,7 +10,7 @@ thruster is a two-state system of its own (model.md "Thruster"; seed eqs. 18, 30
 
 with (T, F_p) from the four-quadrant map, exactly as inside the vehicle model
 (:func:`auvjax.thruster.thruster_derivative`), integrated by the same fixed-step RK4
-(:func:`auvjax.integrate.rk4_rollout`) on ``lax.scan``.
+(:func:`auvjax.rollouts.fixed_step_rollout`) on ``lax.scan``.
 
 Layouts, for the m thrusters on the bench (``thrusters``: 0-based indices into the vehicle's
 thrusters, in the order given):
@@ -34,7 +34,9 @@ import numpy as np
 from auvjax import postprocess
 from auvjax import thruster as thr
 from auvjax.inputs import InputError
-from auvjax.integrate import raise_for_status, rk4_rollout, stage_voltages, time_grid
+from auvjax.rollouts import fixed_step_rollout, raise_for_status
+from auvjax.runs import stage_voltages
+from auvjax.timegrid import time_grid
 from auvjax.vehicle import Vehicle
 
 __all__ = [
@@ -165,9 +167,9 @@ def bench_rollout(
 ):
     """Integrate N = len(u_half) RK4 steps of the bench, keeping every k-th state.
 
-    :func:`auvjax.integrate.rk4_rollout` with the bench model: traceable and differentiable;
+    :func:`auvjax.rollouts.fixed_step_rollout` with the bench model: traceable and differentiable;
     after a non-finite step the state is frozen at its last good value and
-    :class:`~auvjax.integrate.Status` records the step (code 1).
+    :class:`~auvjax.rollouts.Status` records the step (code 1).
 
     Args:
         vehicle: parameters (unbatched, or batch-last with the state).
@@ -177,12 +179,12 @@ def bench_rollout(
         u_half: inputs at t_i + dt/2, (N, 2m) or (N, 2m, *batch).
         dt: step [s].
         steps_per_output: k; N must be a multiple of k.
-        checkpoint, stage_loop: see :func:`auvjax.integrate.rk4_rollout`.
+        checkpoint, stage_loop: see :func:`auvjax.rollouts.fixed_step_rollout`.
 
     Returns:
         (zs, status): zs of shape (N / k + 1, 2m, *batch) including z0.
     """
-    return rk4_rollout(
+    return fixed_step_rollout(
         bench_derivative, (bench_coefficients(vehicle, thrusters),), z0, u_full, u_half, dt,
         steps_per_output, checkpoint=checkpoint, stage_loop=stage_loop,
     )

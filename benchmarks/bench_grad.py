@@ -19,7 +19,8 @@ from bench_sections import DT, surge
 import auvjax
 from auvjax.fields import set_values
 from auvjax.inputs import VoltageProfile
-from auvjax.integrate import rollout, stage_voltages
+from auvjax.integrate import rollout
+from auvjax.runs import stage_voltages
 
 GRAD_PATHS = (
     "drag.cd[0]", "drag.cd[1]", "drag.cd[2]",

@@ -16,7 +16,7 @@ from bench_sections import DT, batched_fn, cd_values, surge
 
 from auvjax import dynamics
 from auvjax.fields import batch_vehicle
-from auvjax.integrate import rk4_step
+from auvjax.solvers import rk_step
 
 
 def sec_flops(b: Bench):
@@ -33,7 +33,7 @@ def sec_flops(b: Bench):
         dt = jnp.asarray(DT, dtype)
 
         def step(c, x, u0, uh, u1, dt):
-            return rk4_step(lambda y, uu, cc: dynamics.derivative(y, cc, uu), x, dt, u0, uh, u1, c)
+            return rk_step(lambda y, uu, cc: dynamics.derivative(y, cc, uu), x, dt, u0, uh, u1, c)
 
         compiled, _, _ = aot(step, c, x, u, u, u, dt)
         ca = compiled.cost_analysis()

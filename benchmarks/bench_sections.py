@@ -20,7 +20,8 @@ from bench_harness import Bench, aot, block, timeit
 import auvjax
 from auvjax.fields import batch_vehicle, set_values
 from auvjax.inputs import VoltageProfile
-from auvjax.integrate import rollout, simulate, stage_voltages
+from auvjax.integrate import rollout, simulate
+from auvjax.runs import stage_voltages
 from auvjax.vehicle_file import load_vehicle
 
 DT = 1e-3
@@ -86,7 +87,8 @@ def sec_single(b: Bench):
             continue
         # The split of that compile: trace + lower vs XLA, on cleared caches.
         jax.clear_caches()
-        from auvjax.integrate import _simulate_jit, host_stage_voltages
+        from auvjax.integrate import _simulate_jit
+        from auvjax.runs import host_stage_voltages
 
         x0 = jnp.zeros(18, dtype)
         v_full, v_half = host_stage_voltages(prof, DT, n, dtype)

@@ -26,7 +26,8 @@ from bench_sections import BATCH_K, DT, cd_values, profile_as, surge
 
 import auvjax
 from auvjax.fields import batch_vehicle
-from auvjax.integrate import rollout, stage_voltages
+from auvjax.integrate import rollout
+from auvjax.runs import stage_voltages
 from auvjax.vehicle_file import load_vehicle
 
 RUN = HERE / "run.py"  # the worker is `run.py --worker OUT.json`

@@ -55,7 +55,7 @@ def stability_table():
 
     jax.config.update("jax_enable_x64", True)
     from auvjax import BUILTIN_SCENARIOS, simulate, stepsize
-    from auvjax.integrate import SimulationError
+    from auvjax.rollouts import SimulationError
     from auvjax.vehicle_file import builtin_vehicles, load_vehicle
 
     veh = load_vehicle(builtin_vehicles()["auviking"])

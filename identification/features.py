@@ -51,7 +51,9 @@ import numpy as np
 from auvjax import metrics, postprocess
 from auvjax.errors import UserError
 from auvjax.fields import expand_paths, get_value, set_values
-from auvjax.integrate import OK, Trajectory, prepare_scenario, rollout
+from auvjax.integrate import Trajectory, rollout
+from auvjax.rollouts import OK
+from auvjax.runs import prepare_scenario
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle, VehicleError
 from identification.parameters import ParameterSpace, apply_parameters
@@ -311,7 +313,7 @@ def _checked_links(vehicle: Vehicle, links, free: set) -> dict[str, tuple[str, f
 
 
 def _run_plan(vehicle: Vehicle, run: Run, free: set) -> dict:
-    """A run's grid, initial state and stage voltages (:func:`auvjax.integrate.prepare_scenario`)
+    """A run's grid, initial state and stage voltages (:func:`auvjax.runs.prepare_scenario`)
     and its overrides, checked (known paths, none free, finite values); its features are
     added by :func:`_target_order`."""
     try:

@@ -225,8 +225,8 @@ def _body_velocities(angles, v_I, betadot):
     """(v_B, omega_B) of a state's v_I and Bryant-angle rates: v_B = R^T v_I, omega = T^-1
     betadot (model.md), compiled once rather than op by op."""
     tr = kin.trig(angles[0], angles[1], angles[2])
-    v_B = kin.matTvec(kin.rotation(tr), tuple(v_I))
-    w_B = kin.matvec(kin.euler_rate_map_inv(tr), tuple(betadot))
+    v_B, w_B = kin.body_velocities(kin.rotation(tr), tuple(v_I), tuple(betadot),
+                                   kin.euler_rate_map_inv(tr))
     return jnp.stack(v_B), jnp.stack(w_B)
 
 

@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from auvjax import integrate
+from auvjax import runs
 from identification.settings import Settings
 
 __all__ = ["Group", "GroupArrays", "build_group", "balanced_chunks", "state_columns",
@@ -242,7 +242,7 @@ def _cut_log(model, gi, log, n_steps, grid: _Grid, settings: Settings, free_el, 
     prev_src = None
     for j in range(max(1, int(math.ceil(n_steps / L - tol)))):
         t0 = log.t0 + j * L * dt
-        stages = integrate.host_stage_means if model.held else integrate.host_stage_voltages
+        stages = runs.host_stage_means if model.held else runs.host_stage_voltages
         u_full, u_half = (np.asarray(u) for u in stages(profile, dt, L, np.float64, t0))
         starts = j == 0 or shooting
         if starts:

@@ -49,7 +49,7 @@ class Settings:
         checkpoint: rematerialise each RK4 step in reverse mode (BFGS with reverse gradients).
         max_stride_time: longest interval between kept states [s] (plots use them).
         stage_loop: RK4's stages as a loop (much less to compile) or unrolled; the same
-            method (:func:`auvjax.integrate.rk4_rollout`).
+            method (:func:`auvjax.rollouts.fixed_step_rollout`).
         method: the free-swimming logs' integrator, ``rk4`` or ``imex``
             (:func:`auvjax.integrate.rollout`; bench logs always RK4).
         bias: channels (of :data:`BIAS_SCALES`) whose per-log constant offset is fitted

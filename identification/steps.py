@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from auvjax import attitude, esc, integrate, stepsize
+from auvjax import attitude, esc, runs, stepsize
 from auvjax import state as st
 from auvjax.inputs import VoltageProfile
 from identification.logs import Log
@@ -70,10 +70,10 @@ def log_voltages(log: Log, vehicle) -> VoltageProfile:
 
 def _stage_profile(profile: VoltageProfile, h: float, duration: float) -> VoltageProfile:
     """The inputs as a fit at step h reads held commands: the window means of
-    :func:`auvjax.integrate.host_stage_means`, sampled at every half step (the probe reads
+    :func:`auvjax.runs.host_stage_means`, sampled at every half step (the probe reads
     them exactly there)."""
     n = max(1, math.ceil(duration / h - 1e-9))
-    v_full, v_half = integrate.host_stage_means(profile, h, n, np.float64)
+    v_full, v_half = runs.host_stage_means(profile, h, n, np.float64)
     t = np.arange(2 * n + 1) * (0.5 * h)
     v = np.empty((2 * n + 1, v_full.shape[1]))
     v[0::2], v[1::2] = np.asarray(v_full), np.asarray(v_half)

@@ -17,7 +17,7 @@ from auvjax import kinematics as kin
 from auvjax import state as st
 from auvjax.fields import expand_paths, set_values
 from auvjax.inputs import VoltageProfile
-from auvjax.integrate import SimulationError
+from auvjax.rollouts import SimulationError
 from auvjax.vehicle import Vehicle
 
 RNG = np.random.default_rng(7)

@@ -76,7 +76,8 @@ def test_folded_metrics_equal_compute_on_the_same_runs(auviking):
     no trajectory kept) gives compute's numbers on the kept trajectory: two turning variants
     and a failing variant (frozen after its failure), shared and per-variant voltages."""
     from auvjax.design.variants import block_vehicle, table
-    from auvjax.integrate import prepare_scenario, rollout
+    from auvjax.integrate import rollout
+    from auvjax.runs import prepare_scenario
     from auvjax.scenarios import Scenario
 
     # A vanishing duct coefficient makes the vertical thruster's states blow up at 10 ms

@@ -773,7 +773,8 @@ def test_a_description_must_be_text(tmp_path):
 def test_a_diverging_step_counts_as_failed(auviking):
     """An explicit step far past RK4's limit: finite but absurd states (1e83 m) once passed the
     non-finite check, and their squares made NaN thrust; past 1e12 is divergence."""
-    from auvjax.integrate import SimulationError, simulate
+    from auvjax.integrate import simulate
+    from auvjax.rollouts import SimulationError
 
     sc = BUILTIN_SCENARIOS["dive"]
     with pytest.raises(SimulationError, match=r"non-finite \(or diverged past 1e12\)"):
@@ -1210,7 +1211,7 @@ def test_set_values_checks_known_values_but_not_traced_ones(auviking):
 def test_stage_voltages_and_choose_step_check_their_numbers_first(auviking, monkeypatch):
     from auvjax import stepsize
     from auvjax.inputs import InputError
-    from auvjax.integrate import stage_voltages
+    from auvjax.runs import stage_voltages
 
     prof = BUILTIN_SCENARIOS["surge"].profile(auviking)
     with pytest.raises(InputError, match="dt must be a positive number"):

@@ -21,6 +21,7 @@ from auvjax.errors import UserError
 from auvjax.fields import set_values
 from auvjax.inputs import VoltageProfile
 from auvjax.integrate import simulate
+from auvjax.rollouts import SimulationError
 from auvjax.scenarios import BUILTIN
 from auvjax.solvers import ARK436L2SA
 
@@ -72,7 +73,7 @@ def test_imex_matches_rk4_at_1ms_and_is_stable_where_rk4_is_not(auviking, surge1
     assert np.max(np.abs(im1 - rk1)) < 1e-9
     im50 = _pose(simulate(auviking, prof, T, 0.05, 0.1, method="imex"))
     assert np.max(np.abs(im50[:, :3] - ref[:, :3])) < 1e-5  # 50 ms: measured 5e-8 m
-    with pytest.raises(integrate.SimulationError):  # RK4 at 50 ms: past its stability limit
+    with pytest.raises(SimulationError):  # RK4 at 50 ms: past its stability limit
         simulate(auviking, prof, T, 0.05, 0.1)
     # fourth order: halving the step cuts the error by about 16
     im25 = _pose(simulate(auviking, prof, T, 0.025, 0.1, method="imex"))
@@ -151,7 +152,7 @@ def test_rk4_step_keeps_clear_of_the_stability_limit_near_it(auviking):
     assert e_pos <= stepsize.DEFAULT_TOL[0] and e_ang <= stepsize.DEFAULT_TOL[1]
     over = ch.tried[0][0]  # the limit is real: RK4 at the refused candidate diverges
     assert over > 1.3 * ch.stable_dt
-    with pytest.raises(integrate.SimulationError):
+    with pytest.raises(SimulationError):
         simulate(auviking, prof, T, over, interval)
 
 

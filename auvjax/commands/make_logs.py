@@ -135,7 +135,7 @@ def check_outputs_and_cost(args: argparse.Namespace, truth, names: list[str],
                            bench: list[int]) -> None:
     """The output folder and files, and each run's steps and memory, before any compute."""
     from auvjax.errors import UserError
-    from auvjax.integrate import time_grid
+    from auvjax.timegrid import time_grid
     from identification import synthetic
 
     out = Path(args.out_dir)

@@ -35,7 +35,8 @@ def probed_run(choice, scenario, profile):
     import numpy as np
 
     from auvjax import state as st
-    from auvjax.integrate import THETA_LIMIT_DEG, Trajectory
+    from auvjax.integrate import Trajectory
+    from auvjax.rollouts import THETA_LIMIT_DEG
 
     xs = np.asarray(choice.states)[:, :, 0]
     theta = xs[:, st.ANGLES.start + 1]

@@ -45,8 +45,10 @@ from auvjax.design.variants import (
 )
 from auvjax.errors import UserError
 from auvjax.fields import check_values, get_value, set_values
-from auvjax.integrate import OK, THETA_LIMIT_DEG, Trajectory, prepare_scenario, rollout
+from auvjax.integrate import Trajectory, rollout
 from auvjax.metrics import motor_currents
+from auvjax.rollouts import OK, THETA_LIMIT_DEG
+from auvjax.runs import prepare_scenario
 from auvjax.scenarios import Scenario
 from auvjax.transforms import theta_start, transform_value, values_and_derivatives
 from auvjax.vehicle import Vehicle, VehicleError

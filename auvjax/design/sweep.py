@@ -79,7 +79,9 @@ from auvjax.design.variants import (
     table,
     variant_vehicle,
 )
-from auvjax.integrate import OK, THETA_LIMIT_DEG, Trajectory, prepare_scenario, rollout
+from auvjax.integrate import Trajectory, rollout
+from auvjax.rollouts import OK, THETA_LIMIT_DEG
+from auvjax.runs import prepare_scenario
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle
 
@@ -442,7 +444,7 @@ def compile_sweep(vehicle: Vehicle, scenario: Scenario, variants: Variants, *,
 
 class _Engine:
     """The compute of a sweep: the chunk program, compiled once for the plan's inputs (the
-    :class:`~auvjax.integrate.PreparedRun`, replicated on every device), and its chunks run one
+    :class:`~auvjax.runs.PreparedRun`, replicated on every device), and its chunks run one
     after the other, each dispatched before the previous one's rows are collected."""
 
     def __init__(self, plan: SweepPlan, vehicle: Vehicle, local: Sequence,

@@ -11,7 +11,7 @@ log format), one header line and one row per variant, sorted by ``variant``::
     variant, <varied columns>, status, <metrics>, <user metrics>, fail_time, reason
 
 ``status`` is ``ok`` or ``failed``; a failed variant has empty metric cells, the time of the
-failure [s] and the reason (:func:`auvjax.integrate.status_message`, or ``metric 'NAME' is
+failure [s] and the reason (:func:`auvjax.rollouts.status_message`, or ``metric 'NAME' is
 NaN`` with no fail time). :mod:`auvjax.design.sweep` is the engine that computes the rows.
 """
 
@@ -33,15 +33,9 @@ import numpy as np
 
 from auvjax import metrics as mt
 from auvjax.design.variants import SweepError, Variants
-from auvjax.integrate import (
-    NON_FINITE,
-    OK,
-    SINGULAR,
-    THETA_LIMIT_DEG,
-    PreparedRun,
-    status_message,
-)
 from auvjax.io import OutputError, atomic_write_text, one_line, read_header, read_input
+from auvjax.rollouts import NON_FINITE, OK, SINGULAR, THETA_LIMIT_DEG, status_message
+from auvjax.runs import PreparedRun
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle
 from auvjax.vehicle_file import dump_vehicle
