@@ -42,6 +42,12 @@ __all__ = [
     "Evaluation",
     "thruster_rates",
     "inflow",
+    "loads",
+    "ThrusterLoads",
+    "thruster_loads",
+    "drag_loads",
+    "restoring_loads",
+    "coriolis_loads",
 ]
 
 
@@ -131,8 +137,8 @@ def evaluate(x: jax.Array, c: Coefficients, volts: jax.Array) -> Evaluation:
     # Loads at the CG in body axes, and the thrusters' own dynamics. For a batch they are
     # computed once into buffers: fused into each of the 18 output kernels instead, XLA
     # repeats them in every one (several times the arithmetic written; benchmarks/README.md).
-    loads = lambda s, v, w, R, volts: _loads(s, v, w, R, volts, c)
-    F, M, th = kin.materialize(loads, s, v, w, R, volts) if x.ndim > 1 else loads(s, v, w, R, volts)
+    at_cg = lambda s, v, w, R, volts: loads(s, v, w, R, volts, c)
+    F, M, th = kin.materialize(at_cg, s, v, w, R, volts) if x.ndim > 1 else at_cg(s, v, w, R, volts)
 
     # Solve (M_RB + M_A) nudot = tau (M_A diagonal: the linear block is diagonal).
     vdot = tuple(F[i] * c.inv_mass_lin[i] for i in range(3))
@@ -176,16 +182,30 @@ def inflow(tc: thr.ThrusterCoefficients, v_B, omega_B):
     return kin.dot(tc.d, kin.add(v_B, kin.cross(omega_B, tc.r)))
 
 
-class _ThrusterLoads(NamedTuple):
+class ThrusterLoads(NamedTuple):
+    """What the thrusters give besides their force: per thruster the inflow U [m/s], thrust T
+    [N] and blade force F_p [N], and their own rates."""
+
     inflow: tuple
     thrust: tuple
     blade_force: tuple
     state_dot: tuple  # (Uadot_1, Omegadot_1, ..., Uadot_n, Omegadot_n)
 
 
-def _loads(s: st.State, v, w, R, volts, c: Coefficients):
-    """Sum of thruster, drag, restoring and Coriolis loads (F, M) at the CG, body axes."""
-    # Thrusters: inflow along the axis, propeller map, motor and duct dynamics.
+def loads(s: st.State, v, w, R, volts, c: Coefficients):
+    """The loads (F, M) at the CG in body axes for the thruster states in ``s``, and the
+    thrusters' :class:`ThrusterLoads`: thrust, drag, restoring and Coriolis terms, summed in
+    that order (the stages below)."""
+    F, M, th = thruster_loads(s, v, w, volts, c)
+    F, M = drag_loads(F, M, v, w, c)
+    F, M = restoring_loads(F, M, R, c)
+    F, M = coriolis_loads(F, M, v, w, c)
+    return F, M, th
+
+
+def thruster_loads(s: st.State, v, w, volts, c: Coefficients):
+    """Each thruster's inflow along its axis, propeller map, motor and duct dynamics (eqs.
+    18-34), and its force and moment at the CG: (F, M, :class:`ThrusterLoads`)."""
     F = [0.0, 0.0, 0.0]
     M = [0.0, 0.0, 0.0]
     inflows, thrusts, blade, th_dot = [], [], [], []
@@ -199,8 +219,14 @@ def _loads(s: st.State, v, w, R, volts, c: Coefficients):
         thrusts.append(T)
         blade.append(Fp)
         th_dot += [Uadot, Omegadot]
+    return F, M, ThrusterLoads(tuple(inflows), tuple(thrusts), tuple(blade), tuple(th_dot))
 
-    # Translational drag (eq. 14) at the centre of pressure of the face meeting the flow.
+
+def drag_loads(F, M, v, w, c: Coefficients):
+    """(F, M) plus the translational drag (eq. 14) at the centre of pressure of the face
+    meeting the flow, the rotational drag (eq. 15) and the optional linear damping (not in
+    model.md; present only when the vehicle file has it)."""
+    F, M = list(F), list(M)
     for i in range(3):
         Fi = -c.kd[i] * v[i] * jnp.abs(v[i])
         ahead = v[i] > 0
@@ -208,28 +234,30 @@ def _loads(s: st.State, v, w, R, volts, c: Coefficients):
         force = tuple(Fi if j == i else 0.0 for j in range(3))
         F[i] = F[i] + Fi
         M = list(kin.add(M, kin.cross(cp, force)))
-
-    # Rotational drag (eq. 15).
     for i in range(3):
         M[i] = M[i] - c.K_rot[i] * w[i] * jnp.abs(w[i])
-
-    # Optional linear damping (not in model.md; present only when the vehicle file has it).
     if c.lin is not None:
         F = [F[i] - c.lin[i] * v[i] for i in range(3)]
     if c.rot_lin is not None:
         M = [M[i] - c.rot_lin[i] * w[i] for i in range(3)]
+    return F, M
 
-    # Restoring: f = R^T (0, 0, W - B) at the CG, buoyancy R^T (0, 0, -B) at r_B.
+
+def restoring_loads(F, M, R, c: Coefficients):
+    """(F, M) plus the restoring loads (model.md): f = R^T (0, 0, W - B) at the CG, buoyancy
+    R^T (0, 0, -B) at r_B."""
     down_B = (R[2][0], R[2][1], R[2][2])  # R^T e_z: the inertial down axis in body axes
     F = list(kin.add(F, kin.scale(c.net_weight, down_B)))
     M = list(kin.add(M, kin.cross(c.r_B, kin.scale(-c.buoyancy, down_B))))
+    return F, M
 
-    # Rigid-body Coriolis and centripetal terms.
+
+def coriolis_loads(F, M, v, w, c: Coefficients):
+    """(F, M) plus the rigid-body Coriolis and centripetal terms (eqs. 1-2):
+    -m omega x v and -omega x (I omega)."""
     F = kin.add(F, kin.scale(-c.m, kin.cross(w, v)))
     M = kin.add(M, kin.scale(-1.0, kin.cross(w, kin.matvec(c.inertia, w))))
-
-    th = _ThrusterLoads(tuple(inflows), tuple(thrusts), tuple(blade), tuple(th_dot))
-    return F, M, th
+    return F, M
 
 
 def derivative(x: jax.Array, c: Coefficients, volts: jax.Array) -> jax.Array:
