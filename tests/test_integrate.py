@@ -275,21 +275,22 @@ def test_api_inputs_the_python_probe_got_past(auviking):
     as "not a positive number"; a batched vehicle and unequal stage inputs failed deep in JAX."""
     from auvjax import integrate as ig
     from auvjax.fields import batch_vehicle
+    from auvjax.timegrid import time_grid
 
     x, v2 = jnp.zeros(18), jnp.array([0.0, 12.0])
     with pytest.raises(ValueError, match=r"voltages have shape \(2,\), expected \(3, ...\)"):
         ig.step(auviking, x, 1e-3, v2, v2, v2)
     with pytest.raises(ValueError, match="one per thruster"):
         state_derivative(x, auviking, v2)
-    assert ig.time_grid(np.float32(1.0), jnp.asarray(1e-3)) == (1, 1000)
+    assert time_grid(np.float32(1.0), jnp.asarray(1e-3)) == (1, 1000)
     for bad in (True, "1", np.ones(2), -1.0):
         with pytest.raises(InputError, match="duration must be a positive number of seconds"):
-            ig.time_grid(bad, 1e-3)
+            time_grid(bad, 1e-3)
     prof = VoltageProfile.piecewise_linear([[(0, 0)], [(0, 12)], [(0, 0)]], 3)
     batched = batch_vehicle(auviking, {"drag.cd[0]": np.array([1.0, 1.1])})
     with pytest.raises(InputError, match=r"unbatched vehicle \(drag.cd has batch axes\)"):
         ig.simulate(batched, prof, 0.01, 1e-3)
-    vf, vh = ig.stage_voltages(prof, 1e-3, 10)
+    vf, vh = stage_voltages(prof, 1e-3, 10)
     with pytest.raises(ValueError, match=r"expected \(N \+ 1, ...\) and \(N, ...\)"):
         ig.rollout(auviking, x, vf[:-2], vh, 1e-3, 10)
 
