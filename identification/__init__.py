@@ -5,19 +5,26 @@ gradient-based least squares through it, with their uncertainty:
 
 - :mod:`.logs`: the log CSV reader (``formats.md``), every problem caught before any compute
   (re-exported from :mod:`auvjax.logfile`, which owns the format, read and write);
-- :mod:`.parameters`: free parameters by vehicle path, ties, bounds by reparameterisation;
-- :mod:`.objective`: the residuals (each log simulated with its own inputs, compared at its
-  samples, weighted by noise) and their forward-mode Jacobian, single or multiple shooting;
-- :mod:`.optimize`: Levenberg-Marquardt and BFGS (``jax.scipy.optimize``) behind one interface;
-- :mod:`.fit`: :func:`fit`, with noise estimation, standard errors, correlations,
+- :mod:`.parameters`: free parameters by vehicle path, ties, bounds by reparameterisation
+  (:mod:`auvjax.transforms`);
+- :mod:`.settings`, :mod:`.models`, :mod:`.pieces`, :mod:`.residuals`, :mod:`.objective`: how
+  the logs are simulated, the model adapters, the logs cut into pieces, the traced residuals
+  (each log simulated with its own inputs, compared at its samples, weighted by noise) and
+  their forward-mode Jacobian, and :class:`FitProblem` that compiles them, single or multiple
+  shooting;
+- :mod:`.fit`: :func:`fit`, the strategy, on the optimisers of :mod:`auvjax.optimize`
+  (Levenberg-Marquardt, BFGS); :mod:`.noise` the noise estimates and channel checks;
+  :mod:`.fit_statistics` and :mod:`.statistics` standard errors, correlations,
   identifiability and fit quality;
+- :mod:`.predict`: open-loop prediction of a log a model was not fitted to;
 - :mod:`.report`, :mod:`.plots`: ``fit.json``, the fitted vehicle TOML, figures;
 - :mod:`.synthetic`: noisy, gappy, multi-rate logs from a known vehicle, for tests and studies;
 - :mod:`.steady`: steady-state bench sheets (published thruster data) fitted through the
   thruster's equilibrium, with an ESC and reverse blade coefficients;
-- :mod:`.features`: feature targets, scalar figures of simulated runs ("dives 6 m in 30 s")
-  with tolerances, fitted by the same Levenberg-Marquardt (:func:`fit_features`), and the
-  sensitivity of each figure to each candidate parameter (:func:`sensitivity`).
+- :mod:`.features`, :mod:`.feature_fit`: feature targets, scalar figures of simulated runs
+  ("dives 6 m in 30 s") with tolerances, fitted by the same Levenberg-Marquardt
+  (:func:`fit_features`), and the sensitivity of each figure to each candidate parameter
+  (:func:`sensitivity`).
 
 Typical use::
 
