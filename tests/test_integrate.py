@@ -176,8 +176,8 @@ def test_gradient_through_rollout_matches_finite_differences(auviking):
 
 @pytest.mark.slow
 def test_stage_loop_equals_unrolled_rk4(auviking):
-    """fixed_step_rollout with RK4's stages as a loop is the same method as the unrolled step, for the
-    vehicle model and the bench model, failures included."""
+    """fixed_step_rollout with RK4's stages as a loop is the same method as the unrolled
+    step, for the vehicle model and the bench model, failures included."""
     from auvjax.stand import BenchInputs, bench_rollout
 
     prof = VoltageProfile.piecewise_linear(
