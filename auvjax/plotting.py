@@ -23,12 +23,20 @@ def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> None:
     plt.close(fig)
 
 
-def _per_thruster(ax, out, key, names, scale=1.0, ylabel=""):
+def _per_thruster(ax, out, key, names, scale=1.0, ylabel="", title=None):
     t = out["t"]
     for k, name in enumerate(names, start=1):
         ax.plot(t, np.asarray(out[f"{key}{k}"]) * scale, label=name)
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=7, loc="best")
+    if title is not None:
+        ax.set_title(title)
+
+
+def _per_thruster_panels(ax, out, names, panels) -> None:
+    """One panel per (key, ylabel, title), each a line per thruster."""
+    for a, (key, ylabel, title) in zip(ax[:len(panels)], panels, strict=True):
+        _per_thruster(a, out, key, names, ylabel=ylabel, title=title)
 
 
 def _three(ax, out, keys, labels, scale=1.0, ylabel=""):
@@ -40,12 +48,9 @@ def _three(ax, out, keys, labels, scale=1.0, ylabel=""):
 
 def _inputs_row(ax, out, names) -> None:
     """Voltages, thrust, duct flow and power against torque (Figs. 19, 22)."""
-    _per_thruster(ax[0], out, "V", names, ylabel="voltage [V]")
-    ax[0].set_title("control signal")
-    _per_thruster(ax[1], out, "thrust", names, ylabel="thrust [N]")
-    ax[1].set_title("thrust")
-    _per_thruster(ax[2], out, "Ua", names, ylabel="duct flow Ua [m/s]")
-    ax[2].set_title("duct flow speed")
+    _per_thruster_panels(ax, out, names, (("V", "voltage [V]", "control signal"),
+                                          ("thrust", "thrust [N]", "thrust"),
+                                          ("Ua", "duct flow Ua [m/s]", "duct flow speed")))
     for k, name in enumerate(names, start=1):
         ax[3].plot(out[f"torque{k}"], out[f"power_elec{k}"], label=name)
     ax[3].set_xlabel("shaft torque [N m]")
@@ -56,12 +61,9 @@ def _inputs_row(ax, out, names) -> None:
 
 def _motor_row(ax, out, names, t) -> None:
     """Motor current, torque, propeller rate and power (Figs. 19-20)."""
-    _per_thruster(ax[0], out, "current", names, ylabel="current [A]")
-    ax[0].set_title("motor current")
-    _per_thruster(ax[1], out, "torque", names, ylabel="torque [N m]")
-    ax[1].set_title("shaft torque")
-    _per_thruster(ax[2], out, "rpm", names, ylabel="propeller [rpm]")
-    ax[2].set_title("propeller rate")
+    _per_thruster_panels(ax, out, names, (("current", "current [A]", "motor current"),
+                                          ("torque", "torque [N m]", "shaft torque"),
+                                          ("rpm", "propeller [rpm]", "propeller rate")))
     for k, name in enumerate(names, start=1):
         (line,) = ax[3].plot(t, out[f"power_elec{k}"], label=f"{name} electrical")
         ax[3].plot(t, out[f"power_shaft{k}"], "--", color=line.get_color(), label=f"{name} shaft")
