@@ -35,24 +35,32 @@ def _runs(o: Mapping[str, Mapping[str, dict]]):
     return [(name, o[name]) for name in ("reference", "calibrated") if name in o]
 
 
+def _case(o, case: str):
+    """(vehicle name, the case's outputs, its line style) for each vehicle in ``o``."""
+    return [(name, r[case], _STYLE[name]) for name, r in _runs(o)]
+
+
+def _label(ax, panels, xlabel: str | None = "t [s]") -> None:
+    """Each axis's (y label, title), and the x label of them all (None: leave it)."""
+    for a, (ylabel, title) in zip(ax, panels, strict=True):
+        a.set_ylabel(ylabel)
+        a.set_title(title)
+        if xlabel is not None:
+            a.set_xlabel(xlabel)
+
+
 def dive_power(o, path: str | os.PathLike, dpi: int = 100) -> str:
     """Fig. 19: motor power against torque, and electrical and shaft power in time."""
     fig, ax = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
-    for name, r in _runs(o):
-        d = r["dive"]
-        st = _STYLE[name]
+    for name, d, st in _case(o, "dive"):
         ax[0].plot(d["torque3"], d["power_elec3"], label=f"{name}: electrical V I", **st)
         ax[0].plot(d["torque3"], d["power_shaft3"], label=f"{name}: shaft", **st)
         ax[1].plot(d["t"], d["power_elec3"], label=f"{name}: electrical", **st)
         ax[1].plot(d["t"], d["power_shaft3"], label=f"{name}: shaft", **st)
     for a in ax:
         a.axhline(77.0, color="k", lw=0.8, ls=":", label="seed: 77 W")
+    _label(ax, (("power [W]", "motor power vs torque"), ("power [W]", "power in time")))
     ax[0].set_xlabel("shaft torque [N m]")
-    ax[0].set_ylabel("power [W]")
-    ax[0].set_title("motor power vs torque")
-    ax[1].set_xlabel("t [s]")
-    ax[1].set_ylabel("power [W]")
-    ax[1].set_title("power in time")
     caption = "Dive: vertical thruster power (seed Fig. 19)"
     _finish(fig, ax, path, caption, dpi)
     return caption
@@ -61,21 +69,15 @@ def dive_power(o, path: str | os.PathLike, dpi: int = 100) -> str:
 def dive_motor(o, path: str | os.PathLike, dpi: int = 100) -> str:
     """Fig. 20: motor current (against the motor's rated and stall currents), torque, rpm."""
     fig, ax = plt.subplots(1, 3, figsize=(13, 3.8), constrained_layout=True)
-    for name, r in _runs(o):
-        d = r["dive"]
-        st = _STYLE[name]
+    for name, d, st in _case(o, "dive"):
         ax[0].plot(d["t"], d["current3"], label=name, **st)
         ax[1].plot(d["t"], d["torque3"], label=name, **st)
         ax[2].plot(d["t"], d["rpm3"], label=name, **st)
     ax[0].axhline(14.0, color="k", lw=0.8, ls=":", label="seed: about 14 A")
     ax[0].axhline(_RATED_A, color="tab:green", lw=0.8, ls="-.", label="rated load 5 A")
     ax[0].axhline(_STALL_A, color="tab:red", lw=0.8, ls="-.", label="stall about 20 A")
-    for a, lab in zip(ax, ("current [A]", "shaft torque [N m]", "propeller [rpm]"), strict=True):
-        a.set_xlabel("t [s]")
-        a.set_ylabel(lab)
-    ax[0].set_title("motor current")
-    ax[1].set_title("torque")
-    ax[2].set_title("rate")
+    _label(ax, (("current [A]", "motor current"), ("shaft torque [N m]", "torque"),
+                ("propeller [rpm]", "rate")))
     caption = "Dive: motor current, torque and rpm (seed Fig. 20)"
     _finish(fig, ax, path, caption, dpi)
     return caption
@@ -84,16 +86,11 @@ def dive_motor(o, path: str | os.PathLike, dpi: int = 100) -> str:
 def surge_thrust(o, path: str | os.PathLike, dpi: int = 100) -> str:
     """Fig. 22: thrust per horizontal thruster and the control voltage."""
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
-    for name, r in _runs(o):
-        d = r["surge"]
-        st = _STYLE[name]
+    for name, d, st in _case(o, "surge"):
         ax[0].plot(d["t"], d["V1"], label=name, **st)
         ax[1].plot(d["t"], d["thrust1"], label=name, **st)
     ax[1].axhline(14.0, color="k", lw=0.8, ls=":", label="seed: about 14 N")
-    ax[0].set_ylabel("V1 = V2 [V]")
-    ax[0].set_title("control signal")
-    ax[1].set_ylabel("thrust per thruster [N]")
-    ax[1].set_title("thrust")
+    _label(ax, (("V1 = V2 [V]", "control signal"), ("thrust per thruster [N]", "thrust")))
     inset = ax[1].inset_axes([0.55, 0.12, 0.4, 0.4])
     for name, r in _runs(o):
         d = r["surge"]
@@ -101,8 +98,6 @@ def surge_thrust(o, path: str | os.PathLike, dpi: int = 100) -> str:
         inset.plot(d["t"][m], d["thrust1"][m], **_STYLE[name])
     inset.set_title("first 1.5 s: the lag", fontsize=7)
     inset.tick_params(labelsize=6)
-    for a in ax:
-        a.set_xlabel("t [s]")
     caption = "Surge: thrust and control signal (seed Fig. 22)"
     _finish(fig, ax, path, caption, dpi)
     return caption
@@ -125,17 +120,9 @@ def surge_motion(o, path: str | os.PathLike, dpi: int = 100) -> str:
     ax[1].axhline(1.2, color="tab:orange", lw=0.8, ls=":", label="seed: 1.2 m (2 in)")
     ax[2].axhline(0.7, color="k", lw=0.8, ls=":", label="seed: about 0.7 m/s")
     ax[0].axhline(18.0, color="k", lw=0.8, ls=":", label="seed: 18 m")
-    ax[0].set_ylabel("x north [m]")
-    ax[0].set_title("distance")
-    ax[1].set_ylabel("rise above the start [m]")
-    ax[1].set_title("rise")
-    ax[2].set_ylabel("speed [m/s]")
-    ax[2].set_title("speed")
-    ax[3].set_xlabel("x north [m]")
-    ax[3].set_ylabel("rise [m]")
-    ax[3].set_title("path, side view")
-    for a in ax[:3]:
-        a.set_xlabel("t [s]")
+    _label(ax[:3], (("x north [m]", "distance"), ("rise above the start [m]", "rise"),
+                    ("speed [m/s]", "speed")))
+    _label(ax[3:], (("rise [m]", "path, side view"),), xlabel="x north [m]")
     caption = "Surge: vehicle motion, fore CP 1 in and 2 in above the CG (seed Figs. 23-24)"
     _finish(fig, ax, path, caption, dpi)
     return caption
@@ -151,12 +138,7 @@ def surge_orientation(o, path: str | os.PathLike, dpi: int = 100) -> str:
             st = dict(_STYLE[name], color=colors[case])
             ax[0].plot(d["t"], d["theta"] * _DEG, label=f"{name}, {label}", **st)
             ax[1].plot(d["t"], d["q"] * _DEG, label=f"{name}, {label}", **st)
-    ax[0].set_ylabel("pitch theta [deg]")
-    ax[0].set_title("pitch")
-    ax[1].set_ylabel("pitch rate q [deg/s]")
-    ax[1].set_title("pitch rate")
-    for a in ax:
-        a.set_xlabel("t [s]")
+    _label(ax, (("pitch theta [deg]", "pitch"), ("pitch rate q [deg/s]", "pitch rate")))
     caption = "Surge: vehicle orientation (seed Fig. 25)"
     _finish(fig, ax, path, caption, dpi)
     return caption
@@ -165,20 +147,14 @@ def surge_orientation(o, path: str | os.PathLike, dpi: int = 100) -> str:
 def turn_path(o, path: str | os.PathLike, dpi: int = 100) -> str:
     """Fig. 26: the turn's path seen from above, and its speed."""
     fig, ax = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
-    for name, r in _runs(o):
-        d = r["turn"]
-        st = _STYLE[name]
+    for name, d, st in _case(o, "turn"):
         ax[0].plot(d["y"], d["x"], label=name, **st)
         ax[1].plot(d["t"], np.sqrt(d["u"] ** 2 + d["v"] ** 2 + d["w"] ** 2), label=name, **st)
     ax[0].plot([0], [0], "go", label="start")
     ax[0].set_aspect("equal", adjustable="datalim")
-    ax[0].set_xlabel("y east [m]")
-    ax[0].set_ylabel("x north [m]")
-    ax[0].set_title("path, top view")
     ax[1].axhline(0.1, color="k", lw=0.8, ls=":", label="seed: top speed about 0.1 m/s")
-    ax[1].set_xlabel("t [s]")
-    ax[1].set_ylabel("speed [m/s]")
-    ax[1].set_title("speed")
+    _label(ax[:1], (("x north [m]", "path, top view"),), xlabel="y east [m]")
+    _label(ax[1:], (("speed [m/s]", "speed"),))
     caption = "Turn: vehicle path and velocity (seed Fig. 26)"
     _finish(fig, ax, path, caption, dpi)
     return caption
@@ -187,22 +163,14 @@ def turn_path(o, path: str | os.PathLike, dpi: int = 100) -> str:
 def turn_orientation(o, path: str | os.PathLike, dpi: int = 100) -> str:
     """Fig. 27: roll, pitch and yaw in the turn, and the body rates."""
     fig, ax = plt.subplots(1, 3, figsize=(14, 3.8), constrained_layout=True)
-    for name, r in _runs(o):
-        d = r["turn"]
-        st = _STYLE[name]
+    for name, d, st in _case(o, "turn"):
         ax[0].plot(d["t"], d["psi"], label=f"{name}", **st)
         ax[1].plot(d["t"], d["phi"] * _DEG, label=f"{name}: roll", **st)
         ax[1].plot(d["t"], d["theta"] * _DEG, label=f"{name}: pitch", **st)
         ax[2].plot(d["t"], d["r"] * _DEG, label=f"{name}: r", **st)
     ax[0].axhline(2 * np.pi, color="k", lw=0.8, ls=":", label="seed: 2 pi")
-    ax[0].set_ylabel("yaw psi [rad]")
-    ax[0].set_title("yaw")
-    ax[1].set_ylabel("[deg]")
-    ax[1].set_title("roll and pitch (slight)")
-    ax[2].set_ylabel("yaw rate r [deg/s]")
-    ax[2].set_title("yaw rate")
-    for a in ax:
-        a.set_xlabel("t [s]")
+    _label(ax, (("yaw psi [rad]", "yaw"), ("[deg]", "roll and pitch (slight)"),
+                ("yaw rate r [deg/s]", "yaw rate")))
     caption = "Turn: vehicle orientation (seed Fig. 27)"
     _finish(fig, ax, path, caption, dpi)
     return caption
