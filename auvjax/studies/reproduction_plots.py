@@ -40,6 +40,15 @@ def _case(o, case: str):
     return [(name, r[case], _STYLE[name]) for name, r in _runs(o)]
 
 
+def _surge_cases(o):
+    """(outputs, legend label, line style) of both surge cases (fore CP 1 in and 2 in above
+    the CG) of each vehicle, each case in its own colour."""
+    colors = {"surge": "tab:blue", "surge_2in": "tab:orange"}
+    return [(r[case], f"{name}, {label}", dict(_STYLE[name], color=colors[case]))
+            for name, r in _runs(o)
+            for case, label in (("surge", "CP 1 in"), ("surge_2in", "CP 2 in"))]
+
+
 def _label(ax, panels, xlabel: str | None = "t [s]") -> None:
     """Each axis's (y label, title), and the x label of them all (None: leave it)."""
     for a, (ylabel, title) in zip(ax, panels, strict=True):
@@ -106,16 +115,11 @@ def surge_thrust(o, path: str | os.PathLike, dpi: int = 100) -> str:
 def surge_motion(o, path: str | os.PathLike, dpi: int = 100) -> str:
     """Figs. 23-24: distance, rise and speed for the fore CP 1 in and 2 in above the CG."""
     fig, ax = plt.subplots(1, 4, figsize=(16, 3.8), constrained_layout=True)
-    colors = {"surge": "tab:blue", "surge_2in": "tab:orange"}
-    for name, r in _runs(o):
-        for case, label in (("surge", "CP 1 in"), ("surge_2in", "CP 2 in")):
-            d = r[case]
-            st = dict(_STYLE[name], color=colors[case])
-            lab = f"{name}, {label}"
-            ax[0].plot(d["t"], d["x"], label=lab, **st)
-            ax[1].plot(d["t"], -(d["z"] - d["z"][0]), label=lab, **st)
-            ax[2].plot(d["t"], np.sqrt(d["u"] ** 2 + d["v"] ** 2 + d["w"] ** 2), label=lab, **st)
-            ax[3].plot(d["x"], -(d["z"] - d["z"][0]), label=lab, **st)
+    for d, lab, st in _surge_cases(o):
+        ax[0].plot(d["t"], d["x"], label=lab, **st)
+        ax[1].plot(d["t"], -(d["z"] - d["z"][0]), label=lab, **st)
+        ax[2].plot(d["t"], np.sqrt(d["u"] ** 2 + d["v"] ** 2 + d["w"] ** 2), label=lab, **st)
+        ax[3].plot(d["x"], -(d["z"] - d["z"][0]), label=lab, **st)
     ax[1].axhline(0.6, color="tab:blue", lw=0.8, ls=":", label="seed: 0.6 m (1 in)")
     ax[1].axhline(1.2, color="tab:orange", lw=0.8, ls=":", label="seed: 1.2 m (2 in)")
     ax[2].axhline(0.7, color="k", lw=0.8, ls=":", label="seed: about 0.7 m/s")
@@ -131,13 +135,9 @@ def surge_motion(o, path: str | os.PathLike, dpi: int = 100) -> str:
 def surge_orientation(o, path: str | os.PathLike, dpi: int = 100) -> str:
     """Fig. 25: pitch and pitch rate in surge (the damped oscillation)."""
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
-    colors = {"surge": "tab:blue", "surge_2in": "tab:orange"}
-    for name, r in _runs(o):
-        for case, label in (("surge", "CP 1 in"), ("surge_2in", "CP 2 in")):
-            d = r[case]
-            st = dict(_STYLE[name], color=colors[case])
-            ax[0].plot(d["t"], d["theta"] * _DEG, label=f"{name}, {label}", **st)
-            ax[1].plot(d["t"], d["q"] * _DEG, label=f"{name}, {label}", **st)
+    for d, lab, st in _surge_cases(o):
+        ax[0].plot(d["t"], d["theta"] * _DEG, label=lab, **st)
+        ax[1].plot(d["t"], d["q"] * _DEG, label=lab, **st)
     _label(ax, (("pitch theta [deg]", "pitch"), ("pitch rate q [deg/s]", "pitch rate")))
     caption = "Surge: vehicle orientation (seed Fig. 25)"
     _finish(fig, ax, path, caption, dpi)
