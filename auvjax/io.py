@@ -12,7 +12,8 @@ by name (exit status 2) instead of both writing and both saying so. The kernel d
 of a process that dies, so a lock file left by a killed command never blocks the next one; a
 command removes its lock files when it ends (:func:`release_output_locks`).
 
-The log CSV itself (its columns, writer and reader) is :mod:`auvjax.logfile`.
+The log CSV itself is :mod:`auvjax.logchannels` (its columns), :mod:`auvjax.logwriter`,
+:mod:`auvjax.logreader` and :mod:`auvjax.logfile` (one parsed log).
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ def header_entry(line: str) -> tuple[str, str] | None:
 def read_header(lines: Sequence[str]) -> tuple[dict[str, str], int]:
     """The metadata of the leading ``#`` lines of a CSV, and how many lines they take.
 
-    The one parser of the header that :func:`auvjax.logfile.format_log` and the sweep writer
+    The one parser of the header that :func:`auvjax.logwriter.format_log` and the sweep writer
     put before the column names; a ``#`` line that is not ``key: value`` is a comment and is
     skipped."""
     meta: dict[str, str] = {}

@@ -39,7 +39,7 @@ class _Budget(Exception):
 
 def make_logs(vehicle, folder: Path, duration: float | None = None):
     """The standard synthetic logs (optionally cut to ``duration`` s each), read back."""
-    from auvjax.logfile import write_log
+    from auvjax.logwriter import write_log
     from identification import read_log, synthetic
 
     truth = synthetic.perturbed_vehicle(vehicle)

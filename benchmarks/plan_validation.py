@@ -63,7 +63,7 @@ def as_run(scenario):
 def fit_design(vehicle, truth_values, runs, free, suite, tank, rng, folder: Path) -> dict:
     """Logs of ``runs`` on the truth (numpy model), the fit from ``vehicle``, the margins."""
     from auvjax.fields import set_values
-    from auvjax.logfile import write_log
+    from auvjax.logwriter import write_log
     from identification import fit, read_log
 
     truth = set_values(vehicle, truth_values)

@@ -297,7 +297,7 @@ def write_case(case: Case, folder: Path) -> dict:
     """Write the case's logs, truth.toml, vehicle.toml and case.json into folder (once)."""
     from auvjax.fields import set_values
     from auvjax.io import atomic_write_text
-    from auvjax.logfile import write_log
+    from auvjax.logwriter import write_log
     from auvjax.vehicle_file import save_vehicle
 
     folder = Path(folder)

@@ -4,7 +4,7 @@ The simulator is differentiable, so the coefficients that make it match a record
 gradient-based least squares through it, with their uncertainty:
 
 - :mod:`.logs`: the log CSV reader (``formats.md``), every problem caught before any compute
-  (re-exported from :mod:`auvjax.logfile`, which owns the format, read and write);
+  (re-exported from :mod:`auvjax.logreader` and its neighbours, which own the format);
 - :mod:`.parameters`: free parameters by vehicle path, ties, bounds by reparameterisation;
 - :mod:`.objective`: the residuals (each log simulated with its own inputs, compared at its
   samples, weighted by noise) and their forward-mode Jacobian, single or multiple shooting;

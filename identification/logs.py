@@ -1,21 +1,20 @@
 """The log reader and the channel vocabulary, as the identification layer names them.
 
-The log format, read and write, is owned by :mod:`auvjax.logfile` (the core): this module
+The log format, read and write, is owned by the core (:mod:`auvjax.logchannels`,
+:mod:`auvjax.logfile`, :mod:`auvjax.logreader`, :mod:`auvjax.logwriter`): this module
 re-exports its reader (:func:`read_log`, :class:`Log`, :class:`LogError`) and vocabulary so
 that ``identification.logs`` and ``identification.read_log`` keep working.
 """
 
-from auvjax.logfile import (
+from auvjax.logchannels import (
     BODY_CHANNELS,
     MODES,
     THRUSTER_CHANNELS,
-    Log,
-    LogError,
     channel_unit,
     measured_channels,
-    noise_differences,
-    read_log,
 )
+from auvjax.logfile import Log, LogError, noise_differences
+from auvjax.logreader import read_log
 
 __all__ = [
     "Log",

@@ -27,7 +27,7 @@ from auvjax import postprocess
 from auvjax.fields import expand_paths, get_value, set_values
 from auvjax.inputs import VoltageProfile
 from auvjax.integrate import simulate
-from auvjax.logfile import bench_log_columns, log_columns
+from auvjax.logchannels import bench_log_columns, log_columns
 from auvjax.scenarios import Scenario
 from auvjax.stand import BenchInputs, bench_outputs, simulate_bench
 from auvjax.vehicle import Vehicle
@@ -196,7 +196,7 @@ def make_free_log(
             it); dt: RK4 step of the truth run [s].
 
     Returns:
-        (columns, metadata, column order) for :func:`auvjax.logfile.write_log`.
+        (columns, metadata, column order) for :func:`auvjax.logwriter.write_log`.
     """
     sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
     n = truth.n_thrusters
@@ -272,7 +272,7 @@ def make_bench_log(
         profile_kw: passed to :func:`bench_profile`.
 
     Returns:
-        (columns, metadata, column order) for :func:`auvjax.logfile.write_log`.
+        (columns, metadata, column order) for :func:`auvjax.logwriter.write_log`.
     """
     t, V, U = bench_profile(duration, rate, **profile_kw)
     inputs = BenchInputs.sampled(t, V[:, None], U[:, None])

@@ -331,7 +331,7 @@ what the logs cannot pin down, and a held-out log validates the fitted model."""
 import tempfile
 from pathlib import Path
 
-from auvjax.logfile import write_log
+from auvjax.logwriter import write_log
 from identification import (Settings, fit, fit_quality, noise_from_data, read_log, synthetic,
                             truth_comparison)
 """ + MPL + """
@@ -633,7 +633,7 @@ from pathlib import Path
 from auvjax.design import experiment as ex
 from auvjax.design import plan_plots
 from auvjax.design.planning import predict
-from auvjax.logfile import write_log
+from auvjax.logwriter import write_log
 from auvjax.scenarios import Scenario
 from identification import fit, read_log, synthetic
 from identification.sensors import load_sensors
@@ -753,7 +753,7 @@ import tempfile
 from pathlib import Path
 
 from auvjax.importing import Window, import_log, load_map, prepare
-from auvjax.logfile import write_log
+from auvjax.logwriter import write_log
 from identification import Settings, fit, read_log
 from identification.plots import plot_log
 from identification.predict import predict

@@ -20,7 +20,7 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 import pytest  # noqa: E402
 
 from auvjax import BUILTIN_SCENARIOS, load_vehicle, outputs, set_values, simulate  # noqa: E402
-from auvjax.logfile import write_log  # noqa: E402
+from auvjax.logwriter import write_log  # noqa: E402
 from identification import Settings, fit, read_log, synthetic  # noqa: E402
 from identification.objective import FitProblem  # noqa: E402
 from identification.parameters import ParameterSpace  # noqa: E402

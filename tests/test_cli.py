@@ -10,7 +10,7 @@ import pytest
 from test_vehicle import BAD_FILES, GOOD_TEXT
 
 from auvjax.cli import main
-from auvjax.logfile import log_columns
+from auvjax.logchannels import log_columns
 
 FORMATS_MD_FREE_COLUMNS = (
     ["t", "V1", "V2", "V3", "x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r"]

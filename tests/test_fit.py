@@ -20,7 +20,7 @@ from conftest import BENCH_FREE, perturbed
 from auvjax import load_vehicle, simulate
 from auvjax.cli import main
 from auvjax.fields import get_value
-from auvjax.logfile import write_log
+from auvjax.logwriter import write_log
 from auvjax.scenarios import Scenario
 from identification import Settings, fit, read_log, synthetic, truth_comparison
 

@@ -40,7 +40,7 @@ def _runs():
 
 def _write(folder, suite):
     from auvjax.fields import expand_paths, get_value, set_values
-    from auvjax.logfile import write_log
+    from auvjax.logwriter import write_log
     from auvjax.vehicle_file import load_vehicle
 
     truth = set_values(load_vehicle("auviking"), TRUTH)
@@ -184,7 +184,7 @@ def dbeta_pair_fit(tmp_path_factory):
     """A zigzag logged by position, AHRS and gyros only (no thruster feedback): its yaw pins the
     difference of the two horizontal thrusters' duct coefficients far better than their sum."""
     from auvjax.fields import set_values
-    from auvjax.logfile import write_log
+    from auvjax.logwriter import write_log
     from auvjax.vehicle_file import load_vehicle
 
     truth = set_values(load_vehicle("auviking"), PAIR)

@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import numpy_model as nm  # noqa: E402
 
 from auvjax.fields import set_values
-from auvjax.logfile import write_log  # noqa: E402
+from auvjax.logwriter import write_log  # noqa: E402
 from auvjax.vehicle import Instruments
 from auvjax.vehicle_file import load_vehicle  # noqa: E402
 from identification import Settings, fit, read_log, truth_comparison  # noqa: E402

@@ -1,12 +1,14 @@
-"""The log CSV (auvjax.logfile) and its reader (identification.logs): metadata, multirate
-channels, bench mode, errors that name file, line and column."""
+"""The log CSV (auvjax.logchannels, logfile, logwriter, logreader) and its reader
+(identification.logs): metadata, multirate channels, bench mode, errors that name file, line
+and column."""
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from auvjax import postprocess
-from auvjax.logfile import log_columns, write_log
+from auvjax.logchannels import log_columns
+from auvjax.logwriter import write_log
 from identification.logs import LogError, read_log
 
 # --------------------------------------------------------------------------------------------
@@ -144,22 +146,25 @@ def test_unreadable_log_is_a_user_error(tmp_path, auviking):
 
 
 def test_one_log_format_module_and_its_old_names():
-    """The log format lives in auvjax.logfile; identification.logs and identification give
-    the same objects under the names they always had; auvjax.io has no log writer."""
+    """The log format lives in auvjax.logchannels, logfile, logreader and logwriter (each
+    name in one of them only); identification.logs and identification give the same objects
+    under the names they always had; auvjax.io has no log writer."""
     import identification
-    from auvjax import io, logfile
+    from auvjax import io, logchannels, logfile, logreader
     from identification import logs
 
-    assert logs.read_log is logfile.read_log is identification.read_log
+    assert logs.read_log is logreader.read_log is identification.read_log
     assert logs.Log is logfile.Log and logs.LogError is logfile.LogError
-    assert logs.BODY_CHANNELS is logfile.BODY_CHANNELS
-    assert not hasattr(io, "write_log") and not hasattr(io, "format_log")  # logfile's alone
-    assert logfile.LOG_COLUMNS == log_columns(3)
-    assert logfile.bench_log_columns((0, 2)) == [
+    assert logs.BODY_CHANNELS is logchannels.BODY_CHANNELS
+    assert not hasattr(io, "write_log") and not hasattr(io, "format_log")  # logwriter's alone
+    assert not hasattr(logfile, "read_log") and not hasattr(logfile, "write_log")  # no shims
+    assert not hasattr(logfile, "BODY_CHANNELS") and not hasattr(logreader, "write_log")
+    assert logchannels.LOG_COLUMNS == log_columns(3)
+    assert logchannels.bench_log_columns((0, 2)) == [
         "t", "V1", "V3", "U1", "U3", "Omega1", "Omega3", "Ua1", "Ua3", "thrust1", "thrust3",
         "current1", "current3"]
     # every channel a log may hold is one the channel function computes
-    assert set(logfile.measured_channels("free", range(3))) <= set(postprocess.channel_names(3))
+    assert set(logchannels.measured_channels("free", range(3))) <= set(postprocess.channel_names(3))
 
 
 def test_until_and_without_cut_a_log_by_time_and_by_channel(tmp_path, auviking):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from conftest import BENCH_FREE, DT_BENCH, TRUE_VALUES
 
-from auvjax.logfile import write_log
+from auvjax.logwriter import write_log
 from identification import Settings, read_log, synthetic
 from identification.objective import FitProblem
 from identification.parameters import ParameterSpace

@@ -38,7 +38,7 @@ POSES = [(0.5, -0.3, 0.4), (-1.0, 0.2, -1.2)]
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory):
     from auvjax.fields import set_values
-    from auvjax.logfile import write_log
+    from auvjax.logwriter import write_log
     from auvjax.vehicle_file import load_vehicle
 
     folder = tmp_path_factory.mktemp("plan")

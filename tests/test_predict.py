@@ -15,7 +15,7 @@ import numpy_model as nm  # noqa: E402
 
 from auvjax.cli import main  # noqa: E402
 from auvjax.fields import set_values
-from auvjax.logfile import write_log  # noqa: E402
+from auvjax.logwriter import write_log  # noqa: E402
 from auvjax.vehicle_file import load_vehicle  # noqa: E402
 from identification import Settings, read_log  # noqa: E402
 from identification.predict import predict  # noqa: E402

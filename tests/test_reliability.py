@@ -695,7 +695,7 @@ def test_a_bench_sheet_without_signal_is_refused(tmp_path):
 
 
 def test_a_byte_order_mark_is_read_past(tmp_path, auviking):
-    from auvjax.logfile import read_log
+    from auvjax.logreader import read_log
 
     src = Path(__file__).resolve().parents[1] / "auvjax" / "data" / "auviking.toml"
     veh = tmp_path / "bom.toml"
@@ -708,7 +708,8 @@ def test_a_byte_order_mark_is_read_past(tmp_path, auviking):
 
 
 def test_log_warnings_group_the_notes_and_name_another_vehicle(tmp_path, auviking):
-    from auvjax.logfile import log_warnings, read_log
+    from auvjax.logfile import log_warnings
+    from auvjax.logreader import read_log
 
     rows = ["# mode: bench", "# vehicle: Nautilus", "t,V1,Omega1,x,y,z"]
     rows += [f"{0.1 * i:.1f},1,{i},0,0,0" for i in range(12)]
@@ -906,7 +907,9 @@ def test_two_sweeps_on_one_file_at_once_the_second_is_refused(tmp_path):
 
 def test_sensor_noise_and_log_cells_beyond_what_a_log_holds_are_refused(tmp_path, capsys,
                                                                         no_compute, auviking):
-    from auvjax.logfile import LogError, format_log, read_log
+    from auvjax.logfile import LogError
+    from auvjax.logreader import read_log
+    from auvjax.logwriter import format_log
 
     suite = tmp_path / "s.toml"
     suite.write_text("[channels]\nz = { rate = 100, noise = 1e308 }\n")
@@ -1234,7 +1237,7 @@ def test_a_noise_free_log_at_its_own_vehicle_is_no_misfit(tmp_path, auviking):
     """A simulated log without noise: its third differences are round-off, so the noise
     weights come from the residuals (the integration's error) and the fit says so, instead of
     misfits of 1000x 'the noise'."""
-    from auvjax.logfile import write_log
+    from auvjax.logwriter import write_log
     from identification import read_log
     from identification.synthetic import SCENARIOS, make_free_log
 
@@ -1255,7 +1258,8 @@ def dataclasses_replace(obj, **kw):
 
 
 def test_times_too_large_to_resolve_are_warned_of(tmp_path, auviking):
-    from auvjax.logfile import log_warnings, read_log
+    from auvjax.logfile import log_warnings
+    from auvjax.logreader import read_log
 
     log = write_free_log(tmp_path / "late.csv")
     lines = log.read_text().splitlines()

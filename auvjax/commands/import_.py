@@ -89,7 +89,7 @@ def check_files(args: argparse.Namespace, imap) -> list[Path]:
 def log_text(log) -> str:
     """The CSV text of an imported log: its metadata, ``# note:`` lines, header and rows."""
     from auvjax.io import one_line
-    from auvjax.logfile import format_log
+    from auvjax.logwriter import format_log
 
     text = format_log(log.columns, log.metadata, log.order)
     parts = text.split("\n", len(log.metadata))

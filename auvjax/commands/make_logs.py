@@ -182,7 +182,7 @@ def make_logs(args: argparse.Namespace, truth, names: list[str], bench: list[int
 
 
 def write_logs(logs: list[tuple], say) -> None:
-    from auvjax.logfile import write_log
+    from auvjax.logwriter import write_log
 
     for path, log, note in logs:
         write_log(path, *log)

@@ -122,7 +122,7 @@ def _write(args, vehicle, pred) -> None:
     from identification.report import write_prediction
 
     if args.out:
-        from auvjax.logfile import write_log
+        from auvjax.logwriter import write_log
 
         cols, meta = _table(pred, vehicle)
         write_log(args.out, cols, meta)

@@ -107,7 +107,8 @@ def warn_peak_currents(s: dict, vehicle) -> None:
 
 def write_outputs(args, out, vehicle, scenario, choice) -> None:
     """The log CSV (``--out``, with the run's metadata) and the figure (``--plot``)."""
-    from auvjax.logfile import log_columns, write_log
+    from auvjax.logchannels import log_columns
+    from auvjax.logwriter import write_log
 
     if args.out:
         meta = {

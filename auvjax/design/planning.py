@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from auvjax.errors import UserError
-from auvjax.logfile import write_log
+from auvjax.logwriter import write_log
 from auvjax.scenarios import Scenario
 from auvjax.vehicle import Vehicle
 from identification.logs import read_log
