@@ -522,6 +522,25 @@ def _provenance(
     return {k: v for k, v in notes.items() if v}
 
 
+def _thrusters_about_cg(thrusters, source: str | None, cg) -> tuple[tuple, str | None]:
+    """The thrusters (default AUViking's) with their box-coordinate positions made relative to
+    the CG, and where they came from (for the provenance notes).
+
+    Raises:
+        HullError: no thruster.
+    """
+    if thrusters is None:
+        thrusters = load_vehicle("auviking").thrusters
+        source = "the AUViking thrusters (shipped auviking.toml)"
+    thrusters = tuple(
+        dataclasses.replace(t, position=jnp.asarray(t.position) - jnp.asarray(cg))
+        for t in thrusters
+    )
+    if not thrusters:
+        raise HullError("thrusters: at least one thruster is needed")
+    return thrusters, source
+
+
 def estimate_vehicle(
     dimensions: Sequence[float],
     mass: float,
@@ -574,14 +593,6 @@ def estimate_vehicle(
             buoyancy, a CG outside the box, an inertia that is not symmetric positive definite.
     """
     inp = _check(dimensions, mass, rho, g, ca_surge, cd, fore_cp_z, cg, cb, inertia, buoyancy)
-    if thrusters is None:
-        thrusters = load_vehicle("auviking").thrusters
-        thrusters_source = "the AUViking thrusters (shipped auviking.toml)"
-    thrusters = tuple(
-        dataclasses.replace(t, position=jnp.asarray(t.position) - jnp.asarray(inp.cg))
-        for t in thrusters
-    )
-    if not thrusters:
-        raise HullError("thrusters: at least one thruster is needed")
+    thrusters, thrusters_source = _thrusters_about_cg(thrusters, thrusters_source, inp.cg)
     vehicle = _vehicle(inp, name, thrusters)
     return Estimate(vehicle, _provenance(inp, thrusters, thrusters_source))

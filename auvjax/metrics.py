@@ -169,6 +169,18 @@ def _radius(path_h, dpsi):
     return jnp.where(turning, path_h / jnp.where(turning, dpsi, 1.0), jnp.inf)
 
 
+def _sample_at(x, v, vehicle: Vehicle):
+    """What :func:`folded` keeps of one state ``x`` (S, *batch) under the voltages ``v`` (n,)
+    or (n, *batch) of its sample: (speed, position, angles, electric power, peak current),
+    each (*batch) but position and angles (3, *batch)."""
+    vel, pos, ang = x[st.VEL], x[st.POS], x[st.ANGLES]
+    current = _currents_at(x, v, vehicle)  # (n, *batch)
+    v = v if v.ndim == current.ndim else _lead(v, current.ndim)
+    power = jnp.sum(v * current, axis=0)
+    peak = jnp.max(jnp.abs(current), axis=0)
+    return safe_norm(vel[0], vel[1], vel[2]), pos, ang, power, peak
+
+
 def folded(t, x0, volts, vehicle: Vehicle):
     """:func:`compute`'s metrics with the states folded in one at a time, for the ``observe``
     of :func:`auvjax.integrate.rollout`: a sweep then keeps each variant's speed at the
@@ -184,15 +196,7 @@ def folded(t, x0, volts, vehicle: Vehicle):
     """
     half = (t.shape[0] - 1) // 2
 
-    def sample(x, i):
-        vel, pos, ang = x[st.VEL], x[st.POS], x[st.ANGLES]
-        current = _currents_at(x, volts[i], vehicle)  # (n, *batch)
-        v = volts[i] if volts.ndim - 1 == current.ndim else _lead(volts[i], current.ndim)
-        power = jnp.sum(v * current, axis=0)
-        peak = jnp.max(jnp.abs(current), axis=0)
-        return safe_norm(vel[0], vel[1], vel[2]), pos, ang, power, peak
-
-    speed0, pos0, ang0, power0, peak0 = sample(x0, 0)
+    speed0, pos0, ang0, power0, peak0 = _sample_at(x0, volts[0], vehicle)
     zero = jnp.zeros_like(speed0)
     acc0 = dict(i=jnp.zeros((), jnp.int32), pos=pos0, ang=ang0, power=power0, dist=zero,
                 path_h=zero, psi_half=ang0[2], top=speed0, zmin=pos0[2],
@@ -200,7 +204,7 @@ def folded(t, x0, volts, vehicle: Vehicle):
 
     def fn(acc, x):
         i = acc["i"] + 1
-        speed, pos, ang, power, peak = sample(x, i)
+        speed, pos, ang, power, peak = _sample_at(x, volts[i], vehicle)
         d = pos - acc["pos"]
         return dict(
             i=i, pos=pos, ang=ang, power=power,
