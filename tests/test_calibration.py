@@ -15,7 +15,7 @@ from auvjax import load_vehicle, outputs, set_values, simulate
 from auvjax.cli import main
 from auvjax.fields import expand_paths, get_value, scalar_paths
 from auvjax.scenarios import Scenario
-from auvjax.studies import calibration
+from auvjax.studies import calibration_targets
 from auvjax.vehicle_file import builtin_vehicles
 from identification import FeatureError, Run, Target, fit_features, sensitivity
 from identification.features import FeatureProblem, parse_feature
@@ -170,21 +170,21 @@ def test_links_mirror_a_fitted_path_and_sensitivity_is_relative(auviking):
 
 
 def test_seed_targets_and_unknowns_are_consistent():
-    names = [s.target.name for s in calibration.TARGETS]
+    names = [s.target.name for s in calibration_targets.TARGETS]
     assert len(set(names)) == len(names)
-    for s in calibration.TARGETS:
+    for s in calibration_targets.TARGETS:
         assert s.target.tolerance == pytest.approx(0.1 * abs(s.target.value))
         assert s.fitted or s.reason
         assert s.quote
-    for u in calibration.UNKNOWNS:
+    for u in calibration_targets.UNKNOWNS:
         lo, hi = u.bounds
         assert lo < hi and u.justification
         assert u.fitted or u.reason
     ref = load_vehicle("auviking")
-    for u in calibration.UNKNOWNS:
+    for u in calibration_targets.UNKNOWNS:
         lo, hi = u.bounds
-        assert lo < calibration.unknown_value(ref, u.name) < hi, u.name
-    m = calibration.motor_figures(ref, 2, 12.0, 14.0)
+        assert lo < calibration_targets.unknown_value(ref, u.name) < hi, u.name
+    m = calibration_targets.motor_figures(ref, 2, 12.0, 14.0)
     assert m["electrical"] == pytest.approx(168.0)
     assert m["shaft_max"] == pytest.approx(144.0 / (4 * m["Ra"]))
     assert m["shaft_max"] < 77.0 < m["electrical"]
@@ -194,12 +194,12 @@ def test_shipped_calibrated_vehicle_keeps_its_claims():
     ref = load_vehicle("auviking")
     cal = load_vehicle("auviking-calibrated")
     fitted_paths = set()
-    for u in calibration.UNKNOWNS:
+    for u in calibration_targets.UNKNOWNS:
         if u.fitted:
             lo, hi = u.bounds
-            value = calibration.unknown_value(cal, u.name)
+            value = calibration_targets.unknown_value(cal, u.name)
             assert lo < value < hi, u.name
-            assert value != pytest.approx(calibration.unknown_value(ref, u.name), rel=1e-9)
+            assert value != pytest.approx(calibration_targets.unknown_value(ref, u.name), rel=1e-9)
             fitted_paths |= set(expand_paths(cal, u.name))
     # The mirrored starboard y follows the port one, which is not fitted: unchanged too.
     for p in scalar_paths(ref):

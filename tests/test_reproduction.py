@@ -21,7 +21,7 @@ def test_every_seed_figure_has_a_row(reproduced):
     rows, runs, vehicles = reproduced
     assert {r.figure.case for r in rows} == {"dive", "surge", "surge_2in", "turn"}
     targets = {r.figure.target for r in rows if r.figure.target}
-    from auvjax.studies.calibration import TARGETS
+    from auvjax.studies.calibration_targets import TARGETS
 
     assert targets == {s.target.name for s in TARGETS}
     for r in rows:

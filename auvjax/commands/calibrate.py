@@ -43,7 +43,7 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from auvjax.errors import UserError
     from auvjax.io import atomic_write_text
-    from auvjax.studies import calibration
+    from auvjax.studies import calibration, calibration_report
     from auvjax.vehicle_file import load_vehicle, save_vehicle
 
     t_start = time.perf_counter()
@@ -78,8 +78,8 @@ def run(args: argparse.Namespace) -> int:
                      header=calibration.HEADER)
         say(f"wrote {args.out}")
     if args.report:
-        rep = calibration.report(result)
-        atomic_write_text(args.report, calibration.report_markdown(rep))
+        rep = calibration_report.report(result)
+        atomic_write_text(args.report, calibration_report.report_markdown(rep))
         twin = str(Path(args.report).with_suffix(".json"))
         atomic_write_text(twin, json.dumps(rep, indent=1, allow_nan=True) + "\n")
         say(f"wrote {args.report} and {twin}")

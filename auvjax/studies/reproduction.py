@@ -29,7 +29,7 @@ from auvjax.fields import set_values
 from auvjax.integrate import simulate
 from auvjax.postprocess import outputs, summary
 from auvjax.scenarios import BUILTIN as SCENARIOS
-from auvjax.studies.calibration import CP_1IN, CP_2IN, SOURCE, TARGETS, motor_figures
+from auvjax.studies.calibration_targets import CP_1IN, CP_2IN, SOURCE, TARGETS, motor_figures
 from auvjax.vehicle import Vehicle
 from auvjax.vehicle_file import load_vehicle
 
@@ -450,7 +450,7 @@ def readme_markdown(rows: list[Row], vehicles: dict, figures_written: list[tuple
     L.append(table_markdown(rows))
     L += ["What the calibration changed (values and standard errors: the calibrated file's "
           "comments and [calibration.md](calibration.md)):", ""]
-    from auvjax.studies.calibration import UNKNOWNS, unknown_value
+    from auvjax.studies.calibration_targets import UNKNOWNS, unknown_value
 
     L += ["| unknown | reference | calibrated |", "| --- | --- | --- |"]
     for u in UNKNOWNS:
