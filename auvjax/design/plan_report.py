@@ -221,6 +221,22 @@ def rest_lines(rep: dict, plan: dict) -> list[str]:
 
 def report_markdown(rep: dict, figures: Sequence[str], command: str) -> str:
     """``plan/report.md``: the comparison table, the criteria, the margins, the figures."""
+    L = _intro_lines(rep, command) + _coefficient_rows(rep) + _criteria_lines(rep)
+    L += _reach_lines(rep)
+    p = rep["plan"]
+    L += _margin_lines(p)
+    L += depth_lines(rep, p)
+    L += rest_lines(rep, p)
+    L += ["", f"The coefficient draws: every free value x (1 +- {rep['spread']:g}) and "
+          "log-uniform draws within that range. Optimiser: "
+          f"{rep['optimizer']['iterations']} iterations, {rep['optimizer']['seconds']:.0f} s.",
+          ""]
+    L += [f"![{f}]({f})" for f in figures]
+    return "\n".join(L) + "\n"
+
+
+def _intro_lines(rep: dict, command: str) -> list[str]:
+    """The title, the tank and the runs, and the head of the coefficient table."""
     t = rep["tank"]
     robust = (f" averaged over {rep['robust_draws']} coefficient draws"
               if rep["robust_draws"] else "")
@@ -241,6 +257,12 @@ def report_markdown(rep: dict, figures: Sequence[str], command: str) -> str:
          "plan, other coefficients known | standard | plan identifiable | "
          "standard identifiable |",
          "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
+    return L
+
+
+def _coefficient_rows(rep: dict) -> list[str]:
+    """One row per free coefficient: its predicted relative standard errors, plan vs standard."""
+    L = []
     sp = rep["standard"]["parameters"]
     for name, p in rep["plan"]["parameters"].items():
         q = sp[name]
@@ -251,18 +273,29 @@ def report_markdown(rep: dict, figures: Sequence[str], command: str) -> str:
                  f"{_pct(q['predicted_relative_std_error'])} | "
                  f"{'yes' if p['identifiable'] else 'no'} | "
                  f"{'yes' if q['identifiable'] else 'no'} |")
+    return L
+
+
+def _criteria_lines(rep: dict) -> list[str]:
+    """The design criteria (D, A, the largest relative standard error), plan vs standard."""
     pc, sc = rep["plan"]["criteria"], rep["standard"]["criteria"]
 
     def fmt(x, f):
         return "n/a" if x is None else format(x, f)
 
-    L += ["", "| criterion | plan | standard |", "| --- | ---: | ---: |",
-          f"| D: log det information | {fmt(pc['log_det_information'], '.5g')} | "
-          f"{fmt(sc['log_det_information'], '.5g')} |",
-          f"| A: trace covariance | {fmt(pc['trace_covariance'], '.3g')} | "
-          f"{fmt(sc['trace_covariance'], '.3g')} |",
-          f"| largest relative std error | {_pct(pc['largest_relative_std_error'])} | "
-          f"{_pct(sc['largest_relative_std_error'])} |", ""]
+    return ["", "| criterion | plan | standard |", "| --- | ---: | ---: |",
+            f"| D: log det information | {fmt(pc['log_det_information'], '.5g')} | "
+            f"{fmt(sc['log_det_information'], '.5g')} |",
+            f"| A: trace covariance | {fmt(pc['trace_covariance'], '.3g')} | "
+            f"{fmt(sc['trace_covariance'], '.3g')} |",
+            f"| largest relative std error | {_pct(pc['largest_relative_std_error'])} | "
+            f"{_pct(sc['largest_relative_std_error'])} |", ""]
+
+
+def _reach_lines(rep: dict) -> list[str]:
+    """What the plan does not bring to the identifiability threshold, and its strong
+    correlations."""
+    L = []
     nr = rep["not_reached"]
     if nr:
         L.append("Not brought to the identifiability threshold by the plan (the best it "
@@ -275,19 +308,16 @@ def report_markdown(rep: dict, figures: Sequence[str], command: str) -> str:
         L += ["", "Strong correlations in the plan (each value's own standard error above "
               "already carries them; the fit reports the same notes):"]
         L += [f"- {n['text']}" for n in notes]
-    L += ["", "Tank margins (least distance to a wall, the floor or the surface over the path) "
-          "and attitude, per run:", "",
-          "| run | margin at the planning values [m] | margin over the coefficient draws [m] "
-          "| max roll [deg] | max pitch [deg] |", "| --- | ---: | ---: | ---: | ---: |"]
-    p = rep["plan"]
+    return L
+
+
+def _margin_lines(p: dict) -> list[str]:
+    """The tank margins and the largest roll and pitch of each of the plan's runs."""
+    L = ["", "Tank margins (least distance to a wall, the floor or the surface over the path) "
+         "and attitude, per run:", "",
+         "| run | margin at the planning values [m] | margin over the coefficient draws [m] "
+         "| max roll [deg] | max pitch [deg] |", "| --- | ---: | ---: | ---: | ---: |"]
     for i, f in enumerate(p["files"]):
         L.append(f"| {f} | {p['tank_margin_m'][i]:.3g} | {p['tank_margin_over_draws_m'][i]:.3g} "
                  f"| {p['max_abs_roll_deg'][i]:.3g} | {p['max_abs_pitch_deg'][i]:.3g} |")
-    L += depth_lines(rep, p)
-    L += rest_lines(rep, p)
-    L += ["", f"The coefficient draws: every free value x (1 +- {rep['spread']:g}) and "
-          "log-uniform draws within that range. Optimiser: "
-          f"{rep['optimizer']['iterations']} iterations, {rep['optimizer']['seconds']:.0f} s.",
-          ""]
-    L += [f"![{f}]({f})" for f in figures]
-    return "\n".join(L) + "\n"
+    return L
