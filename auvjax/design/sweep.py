@@ -354,8 +354,23 @@ def sweep(
     local = _local_devices(devices)
     nd = len(local)
     out = Path(out) if out is not None else None
+    recs, target, mine, chunks = _pending_work(plan, out, resume, nproc, proc, nd)
 
-    # Files: what is done already, and where this process appends.
+    engine = _Engine(plan, vehicle, local, compiled)
+    bar, report, total = _progress_reporters(progress, plan, mine, nproc, proc)
+    compile_s, run_s, computed = engine.run(chunks, recs, target, bar, report, total)
+
+    recs = _finish(plan, recs, out, nproc, proc)
+    return sweep_result(plan, recs, time.perf_counter() - t_start, compile_s, run_s, computed,
+                   len(chunks) * nd * plan.block)
+
+
+def _pending_work(plan: SweepPlan, out: Path | None, resume: bool, nproc: int, proc: int,
+                  nd: int) -> tuple[dict[int, np.ndarray], Path | None, list[int], list[list[int]]]:
+    """(recs, target, mine, chunks): what is done already (the records of ``out``'s complete
+    blocks when resuming), where this process appends its rows (None: in memory), the blocks
+    this process still has to run (``j % nproc == proc``, not done) in order, and those blocks
+    cut into chunks of ``nd`` (one block per device)."""
     recs: dict[int, np.ndarray] = {}
     target = None
     if out is not None:
@@ -364,16 +379,25 @@ def sweep(
     done_blocks = {j for j in range(plan.n_blocks) if all(i in recs for i in plan.block_range(j))}
     mine = [j for j in range(plan.n_blocks) if j % nproc == proc and j not in done_blocks]
     chunks = [mine[c : c + nd] for c in range(0, len(mine), nd)]
+    return recs, target, mine, chunks
 
-    engine = _Engine(plan, vehicle, local, compiled)
+
+def _progress_reporters(progress: bool | Callable | None, plan: SweepPlan, mine: Sequence[int],
+                        nproc: int, proc: int) -> tuple[_Progress | None, Callable | None, int]:
+    """(bar, report, total): the stderr progress bar if ``progress`` is True (labelled by
+    process if several), the user's callback if it is one, and this process's variant count."""
     report = progress if callable(progress) else None
     bar = None
     if progress is True:
         label = "sweep" if nproc == 1 else f"sweep [process {proc + 1}/{nproc}]"
         bar = _Progress(sum(len(plan.block_range(j)) for j in mine), label)
     total = sum(len(plan.block_range(j)) for j in mine)
-    compile_s, run_s, computed = engine.run(chunks, recs, target, bar, report, total)
+    return bar, report, total
 
+
+def _finish(plan: SweepPlan, recs: dict[int, np.ndarray], out: Path | None, nproc: int,
+            proc: int) -> dict[int, np.ndarray]:
+    """Every process's records (gathered if several), checked complete; ``out`` written whole."""
     if nproc > 1:
         recs = _gather(plan, recs)
     missing = [i for i in range(len(plan.variants)) if i not in recs]
@@ -381,8 +405,7 @@ def sweep(
         raise SweepError(f"sweep ended with {len(missing)} variants missing (first {missing[0]})")
     if out is not None:
         write_finished(plan, out, recs, nproc, proc)
-    return sweep_result(plan, recs, time.perf_counter() - t_start, compile_s, run_s, computed,
-                   len(chunks) * nd * plan.block)
+    return recs
 
 
 
