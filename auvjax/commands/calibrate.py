@@ -1,9 +1,9 @@
 """``auvjax calibrate [VEHICLE] --out auviking-calibrated.toml --report calibration.md``
 
 Fits AUViking's estimated coefficients (model.md) to the seed report's figures within
-physically plausible bounds (``auvjax/studies/calibration.py`` holds the targets, the bounds and
-their justification), and writes the calibrated vehicle file and a report (markdown, with a
-JSON twin beside it).
+physically plausible bounds (``auvjax/studies/calibration_targets.py`` holds the targets, the
+bounds and their justification), and writes the calibrated vehicle file and a report
+(markdown, with a JSON twin beside it).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ HELP = "calibrate the estimated coefficients to the seed report's figures"
 
 def register(sub) -> None:
     p = sub.add_parser("calibrate", help=HELP,
-                       description=HELP + " (auvjax/studies/calibration.py).")
+                       description=HELP + " (auvjax/studies/calibration_targets.py).")
     arguments.add_vehicle_argument(p, optional=True)
     p.add_argument("--out", help="calibrated vehicle TOML to write "
                    "(the shipped one: auvjax/data/auviking-calibrated.toml)")

@@ -48,8 +48,8 @@ CALIBRATED_NAME = "AUViking-calibrated"
 HEADER = """\
 AUViking calibrated to the seed report's figures (model.md "What the seed reports").
 Written by: auvjax calibrate --out auvjax/data/auviking-calibrated.toml
-  (auvjax/studies/calibration.py: targets, bounds and their justification; the fit's report is
-  docs/reproduction/calibration.md, the comparison docs/reproduction/README.md).
+  (auvjax/studies/calibration_targets.py: targets, bounds and their justification; the fit's
+  report is docs/reproduction/calibration.md, the comparison docs/reproduction/README.md).
 Start: the reference vehicle auviking (model.md's numbers). Fitted, within stated bounds, by
 Levenberg-Marquardt through the dive, surge (CP 1 in and 2 in) and turn runs: each fitted
 value's comment gives value +- standard error (each seed figure taken as known to 10%) and

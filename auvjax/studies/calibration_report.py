@@ -123,7 +123,7 @@ def report_markdown(rep: dict) -> str:
 def _md_intro(rep: dict) -> list[str]:
     """The page's title, the method and the optimiser's outcome."""
     L = ["# Calibration of AUViking to the seed report's figures", ""]
-    L += [f"Written by `{rep['command']}` (auvjax/studies/calibration.py: the targets, the "
+    L += [f"Written by `{rep['command']}` (auvjax/studies/calibration_targets.py: the targets, the "
           "bounds and their justification). Targets: the seed's reported figures, "
           f"{rep['source']}; each taken as known to 10% (its tolerance, the weight of its "
           "residual and one standard deviation in the standard errors). Fit: "
