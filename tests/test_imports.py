@@ -4,7 +4,8 @@
 and ``auvjax.configure_xla()`` add the loop-folding option to ``XLA_FLAGS``; the opt-out
 ``AUVJAX_FOLD_LOOPS=0`` holds for both, the fit command included. Each case runs in a fresh
 interpreter (the option only acts before JAX's backend starts). Also the layers' import graph
-(``docs/architecture.md``), no private name across modules, and no function over 80 lines.
+(``docs/architecture.md``), no private name across modules, no function over 60 lines (80 in
+benchmarks/) and no module over 600.
 """
 
 from __future__ import annotations
@@ -153,26 +154,39 @@ def test_layers_are_acyclic_and_no_private_name_crosses_a_module():
     assert not bad, "\n".join(sorted(set(bad)))
 
 
-MAX_FUNCTION_LINES = 80
+MAX_FUNCTION_LINES = {"auvjax": 60, "identification": 60, "benchmarks": 80}
+MAX_MODULE_LINES = 600  # auvjax/ and identification/ (tests and benchmarks aside)
 
 
-def test_no_function_is_longer_than_80_lines():
-    """Every function and method in auvjax/, identification/ and benchmarks/ is at most 80
-    lines, its def line to its last line (decorators aside, docstring included)."""
+def test_no_function_is_longer_than_its_limit():
+    """Every function and method in auvjax/ and identification/ is at most 60 lines, in
+    benchmarks/ at most 80, its def line to its last line (decorators aside, docstring
+    included)."""
     import ast
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
     long = []
-    for package in ("auvjax", "identification", "benchmarks"):
+    for package, limit in MAX_FUNCTION_LINES.items():
         for path in sorted((root / package).rglob("*.py")):
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                     n = node.end_lineno - node.lineno + 1
-                    if n > MAX_FUNCTION_LINES:
+                    if n > limit:
                         long.append(f"{path.relative_to(root)}:{node.lineno} {node.name} "
-                                    f"({n} lines)")
-    assert not long, f"functions over {MAX_FUNCTION_LINES} lines:\n" + "\n".join(long)
+                                    f"({n} lines, limit {limit})")
+    assert not long, "functions over their limit:\n" + "\n".join(long)
+
+
+def test_no_module_is_longer_than_600_lines():
+    """Modules of one job: none in auvjax/ or identification/ over 600 lines."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    big = [f"{p.relative_to(root)} ({n} lines)" for package in ("auvjax", "identification")
+           for p in sorted((root / package).rglob("*.py"))
+           if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES]
+    assert not big, f"modules over {MAX_MODULE_LINES} lines:\n" + "\n".join(big)
 
 
 def test_no_two_modules_import_each_other():
