@@ -41,12 +41,17 @@ def suite_file(tmp_path_factory):
     return p
 
 
-@pytest.fixture(scope="module")
-def model(suite_file):
+def model_for(suite_file):
+    """The planner's model of these tests: AUViking, 6 s runs on 2 s knots, FREE, SUITE."""
     veh = load_vehicle("auviking")
     suite = load_sensors(str(suite_file), 3, "free", base_rate=100.0)
     grid = ex.InputGrid(6.0, 2.0, 12.0, 3)
     return ex.ExperimentModel(veh, FREE, suite, grid)
+
+
+@pytest.fixture(scope="module")
+def model(suite_file):
+    return model_for(suite_file)
 
 
 @pytest.fixture(scope="module")
@@ -179,44 +184,26 @@ SMALL_TANK = dict(text="2x1.2x1.2", margin=0.3)
 SETTINGS = dict(runs=2, iterations=12, starts=3, constraint_draws=1, seed=2)
 
 
-@pytest.fixture(scope="module")
-def objective(model):
-    """The compiled criterion-and-penalty gradient of one run (built once: the slow compile)."""
-    tank = ex.parse_tank(SMALL_TANK["text"], margin=SMALL_TANK["margin"])
-    return ex.DesignObjective(model, tank, ex.PlanSettings(**SETTINGS))
-
-
 @pytest.mark.slow
-def test_design_gradient_matches_finite_differences(model, objective):
-    """d(criterion + penalty)/d(knots) of one run, with another run's information held, by
-    reverse mode over the simulator's forward-mode sensitivities, against central
-    differences of the screening value (a separate, forward-only program); with and without
-    the verdict term (active here: a 6 s run leaves most errors far above 1.8%)."""
-    P = model.space.n
-    F_rest = jnp.eye(P) + objective.screen(design(model, 7), jnp.zeros((P, P)), 10.0)[3]
-    a = design(model, 5) * 2.0  # large voltages: the path leaves the small tank (penalty on)
-    mu = 10.0
-    # the gradient with every term on (criterion, verdict, penalty: the one program serves
-    # both aims, the verdict's weight an argument), checked against central differences
-    (val, (c, p, vmax, S)), g = objective.gradient(a, F_rest, mu, aim=True)
-    assert float(p) > 0 and float(vmax) > 0
-    g = np.asarray(g)
-    assert np.all(np.isfinite(g)) and np.abs(g).max() > 1e-3
-    h = 1e-5
-    for idx in [(0, 0), (1, 2), (2, 1)]:
-        e = np.zeros(a.shape)
-        e[idx] = h
-        fd = (float(objective.screen(a + e, F_rest, mu, aim=True)[0])
-              - float(objective.screen(a - e, F_rest, mu, aim=True)[0])) / (2 * h)
-        assert fd == pytest.approx(g[idx], rel=1e-4, abs=1e-6)
-    assert float(val) == pytest.approx(float(objective.screen(a, F_rest, mu, aim=True)[0]),
-                                       rel=1e-12)
-    # without the verdict term: the value falls by exactly its weight x the excess
-    (val0, _), _g0 = objective.gradient(a, F_rest, mu, aim=False)
-    assert float(val0) == pytest.approx(float(objective.screen(a, F_rest, mu)[0]), rel=1e-12)
-    excess = float(ex.verdict_excess(F_rest + S, 0.018, 0.9))
-    assert excess > 0.5
-    assert float(val) - float(val0) == pytest.approx(10.0 * excess, rel=1e-9)
+def test_the_compiled_planner_gradient_without_loop_folding(tmp_path):
+    """The planner's compiled gradient (tests/plan_gradient_checks.py: against central
+    differences, with and without the verdict term; and the optimiser on it in a small tank),
+    in a fresh process with XLA's loop folding off (``AUVJAX_FOLD_LOOPS=0``). Folding changes
+    how XLA:CPU compiles loops, not what they compute; off, this reverse-over-forward program
+    compiles in about 46 s instead of 124-270 s (benchmarks/plan_compile.py), the suite's
+    largest compile."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    env = {**os.environ, "AUVJAX_FOLD_LOOPS": "0"}
+    env.pop("XLA_FLAGS", None)
+    out = subprocess.run([sys.executable, str(here / "plan_gradient_checks.py"), str(tmp_path)],
+                         env=env, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    assert out.stdout.split() == ["gradient", "ok", "optimizer", "ok"], out.stdout
 
 
 def test_verdict_excess_on_a_known_covariance():
@@ -435,22 +422,6 @@ def test_settings_and_grid_are_checked():
         ex.InputGrid(30.0, 7.0, 12.0, 3).check()
     with pytest.raises(UserError, match="vmax"):
         ex.InputGrid(30.0, 2.5, 0.0, 3).check()
-
-
-@pytest.mark.slow
-def test_optimizer_improves_the_criterion_and_stays_in_a_small_tank(model, objective):
-    """A 2 m x 1.2 m x 1.2 m tank: random designs leave it; the plan improves on its best
-    random starts and keeps every run inside, at the planning values and at the draws 30%
-    away; every accepted step lowers the objective."""
-    tank = objective.tank
-    ps = objective.ps
-    lines = []
-    res = ex.optimize_inputs(model, tank, ps, progress=lines.append, objective=objective)
-    crit = [c for c, _, _ in res.history]
-    assert min(crit) < crit[0] - 0.5  # descent improves on the best random starts
-    assert np.all(res.margins > 0.0) and np.all(res.margins_draws > 0.0)  # inside the tank
-    assert np.all(np.abs(res.volts) <= 12.0) and np.all(res.volts[:, 0] == 0)
-    assert len(lines) == 2 + 12
 
 
 @pytest.mark.slow
