@@ -80,6 +80,7 @@ def test_rk4_step_is_the_classic_formula(auviking):
         np.testing.assert_allclose(got, classic, rtol=1e-14, atol=1e-15)
 
 
+@pytest.mark.slow
 def test_imex_step_equals_the_hand_written_one_it_replaced(auviking):
     c = dynamics.coefficients(auviking)
     for loop in (True, False):
